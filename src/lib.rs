@@ -1,0 +1,10 @@
+//! gaitlab: a declarative, incremental pipeline and experiment tracker for
+//! learning biped locomotion with Gaussian processes.
+//!
+//! Layers: [`pipeline`] (the engine, generic), [`stages`] (stage kinds),
+//! [`gp`] (Gaussian processes), [`sim`] (simulators), [`rl`] (actor-critic),
+//! [`data`] (Parquet), [`report`] (tables and plots).
+
+pub mod data;
+pub mod pipeline;
+pub mod stages;

@@ -1,0 +1,8 @@
+//! The engine: pipeline files (spec), the stage graph (dag), fingerprints and
+//! freshness (state), the executor, the run tracker and the workspace lock.
+//! It knows nothing about bipeds or Gaussian processes.
+
+pub mod context;
+pub mod spec;
+pub mod suggest;
+pub mod tracker;

@@ -1,0 +1,154 @@
+//! Stage parameters: one declaration gives the struct, its validation from a
+//! pipeline file (per key, so errors point at the offending value) and the
+//! documentation `pipeline stages` prints. Doc comments are written once.
+
+use serde::de::DeserializeOwned;
+
+/// One parameter as `pipeline stages` documents it.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ParamDoc {
+    pub name: &'static str,
+    pub ty: &'static str,
+    /// The default as written in the code, or `None` when the key is required.
+    pub default: Option<&'static str>,
+    pub unit: &'static str,
+    pub doc: String,
+}
+
+/// Why one parameter was rejected. `key` is `None` for errors about the table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamError {
+    pub key: Option<String>,
+    pub message: String,
+}
+
+/// A value given for one key, with the byte span it came from (if any).
+pub type RawParams = indexmap::IndexMap<String, toml::Value>;
+
+/// Implemented by [`stage_params!`]; stages never write this by hand.
+pub trait Params: Sized + serde::Serialize + Send + Sync + 'static {
+    fn from_raw(raw: &RawParams) -> Result<Self, ParamError>;
+    fn docs() -> Vec<ParamDoc>;
+    fn keys() -> &'static [&'static str];
+}
+
+/// Decodes one value into the field's type, with a message that says what was expected.
+pub fn decode_field<T: DeserializeOwned>(key: &str, value: &toml::Value, ty: &str) -> Result<T, ParamError> {
+    T::deserialize(value.clone()).map_err(|e| ParamError {
+        key: Some(key.to_string()),
+        message: format!(
+            "invalid value {} for parameter `{key}`: expected {}",
+            short_value(value),
+            expected_for(ty, e.message())
+        ),
+    })
+}
+
+fn expected_for(ty: &str, serde_msg: &str) -> String {
+    // serde's own words are good for enums ("expected one of `ep`, `laplace`");
+    // for plain types the Rust type name reads better.
+    if serde_msg.contains("expected one of") || serde_msg.contains("unknown variant") {
+        let s = serde_msg.trim();
+        match s.find("expected") {
+            Some(i) => s[i + "expected ".len()..].to_string(),
+            None => s.to_string(),
+        }
+    } else {
+        let t = ty.replace(' ', "");
+        match t.as_str() {
+            "f64" | "f32" => "a number".into(),
+            "u64" | "u32" | "usize" => "a non-negative integer".into(),
+            "i64" | "i32" => "an integer".into(),
+            "bool" => "true or false".into(),
+            "String" | "PathBuf" => "a string".into(),
+            "Vec<String>" => "a list of strings".into(),
+            "Vec<f64>" => "a list of numbers".into(),
+            _ => format!("{t} ({})", serde_msg.trim()),
+        }
+    }
+}
+
+pub fn short_value(v: &toml::Value) -> String {
+    let s = match v {
+        toml::Value::String(s) => format!("{s:?}"),
+        other => other.to_string(),
+    };
+    if s.len() > 40 { format!("{}…", &s[..40]) } else { s }
+}
+
+/// Declares a stage's parameter struct.
+///
+/// ```ignore
+/// stage_params! {
+///     pub struct SplitParams {
+///         /// Training rows: a count, or a fraction in (0, 1).
+///         train: f64 = 0.5, unit "rows";
+///         /// Column to stratify on.
+///         stratify: Option<String> = None, unit "";
+///         /// Required key: no default.
+///         label: String, unit "";
+///     }
+/// }
+/// ```
+#[macro_export]
+macro_rules! stage_params {
+    (
+        $(#[$meta:meta])*
+        pub struct $name:ident {
+            $(
+                $(#[doc = $doc:literal])*
+                $field:ident : $ty:ty $(= $default:expr)? , unit $unit:literal;
+            )*
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, serde::Serialize)]
+        pub struct $name {
+            $( $(#[doc = $doc])* pub $field: $ty, )*
+        }
+
+        impl $crate::stages::params::Params for $name {
+            fn from_raw(raw: &$crate::stages::params::RawParams) -> Result<Self, $crate::stages::params::ParamError> {
+                for key in raw.keys() {
+                    if !<Self as $crate::stages::params::Params>::keys().contains(&key.as_str()) {
+                        let hint = $crate::pipeline::suggest::did_you_mean(key, <Self as $crate::stages::params::Params>::keys());
+                        return Err($crate::stages::params::ParamError {
+                            key: Some(key.clone()),
+                            message: format!("unknown parameter `{key}`{hint}"),
+                        });
+                    }
+                }
+                Ok(Self {
+                    $(
+                        $field: match raw.get(stringify!($field)) {
+                            Some(v) => $crate::stages::params::decode_field::<$ty>(stringify!($field), v, stringify!($ty))?,
+                            None => {
+                                let d: Option<$ty> = None $( .or(Some($default)) )?;
+                                d.ok_or_else(|| $crate::stages::params::ParamError {
+                                    key: None,
+                                    message: format!("missing required parameter `{}` ({})", stringify!($field), stringify!($ty)),
+                                })?
+                            }
+                        },
+                    )*
+                })
+            }
+
+            fn docs() -> Vec<$crate::stages::params::ParamDoc> {
+                vec![$(
+                    $crate::stages::params::ParamDoc {
+                        name: stringify!($field),
+                        ty: stringify!($ty),
+                        default: None $( .or(Some(stringify!($default))) )?,
+                        unit: $unit,
+                        doc: [$($doc),*].iter().map(|s: &&str| s.trim()).collect::<Vec<_>>().join(" "),
+                    },
+                )*]
+            }
+
+            fn keys() -> &'static [&'static str] {
+                &[$(stringify!($field)),*]
+            }
+        }
+    };
+}
