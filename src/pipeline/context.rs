@@ -22,6 +22,8 @@ pub struct StageCtx {
     pub fingerprint: String,
     pub params_json: serde_json::Value,
     pub inputs: BTreeMap<String, Vec<PathBuf>>,
+    /// Input name → the upstream stage instance of each path in `inputs` (same order).
+    pub input_stages: BTreeMap<String, Vec<String>>,
     /// Temporary paths the stage must write; moved into place on success.
     pub outputs: BTreeMap<String, PathBuf>,
     /// Show progress bars (a terminal, not `--json`, not CI).
@@ -46,6 +48,11 @@ impl StageCtx {
     /// All upstream paths wired to a list input, in the order written.
     pub fn input_list(&self, name: &str) -> &[PathBuf] {
         self.inputs.get(name).map(|v| v.as_slice()).unwrap_or(&[])
+    }
+
+    /// The upstream stage instance names wired to input `name`, in the order written.
+    pub fn input_stage_names(&self, name: &str) -> &[String] {
+        self.input_stages.get(name).map(|v| v.as_slice()).unwrap_or(&[])
     }
 
     /// Where to write output `name` (a temporary path; directories already exist).

@@ -6,3 +6,8 @@ pub mod context;
 pub mod spec;
 pub mod suggest;
 pub mod tracker;
+pub mod clock;
+pub mod dag;
+pub mod executor;
+pub mod lock;
+pub mod state;

@@ -163,3 +163,61 @@ pub fn registry() -> Vec<Box<dyn DynStage>> {
 pub fn find(name: &str) -> Option<Box<dyn DynStage>> {
     registry().into_iter().find(|k| k.kind() == name)
 }
+
+/// `pipeline stages`: every kind (or one) with inputs, outputs and parameters.
+pub fn describe(only: Option<&str>, md: bool) -> Result<String, String> {
+    let kinds = registry();
+    let names: Vec<&str> = kinds.iter().map(|k| k.kind()).collect();
+    if let Some(k) = only {
+        if !names.contains(&k) {
+            return Err(format!("unknown stage kind `{k}`{}", crate::pipeline::suggest::did_you_mean(k, &names)));
+        }
+    }
+    let mut s = String::new();
+    for k in kinds.iter().filter(|k| only.is_none_or(|o| o == k.kind())) {
+        let inputs = k.inputs();
+        let docs = k.param_docs();
+        if md {
+            s.push_str(&format!("### `{}` (version {})\n\n{}\n\n", k.kind(), k.version(), k.doc()));
+            if !inputs.is_empty() {
+                s.push_str("Inputs: ");
+                let list: Vec<String> = inputs
+                    .iter()
+                    .map(|i| format!("`{}`{} — {}", i.name, if i.many { " (list)" } else if !i.required { " (optional)" } else { "" }, i.doc))
+                    .collect();
+                s.push_str(&list.join("; "));
+                s.push_str("\n\n");
+            }
+            s.push_str("| parameter | type | default | unit | meaning |\n|---|---|---|---|---|\n");
+            for d in &docs {
+                s.push_str(&format!(
+                    "| `{}` | `{}` | {} | {} | {} |\n",
+                    d.name,
+                    d.ty.replace(' ', ""),
+                    d.default.map(|x| format!("`{x}`")).unwrap_or_else(|| "required".into()),
+                    d.unit,
+                    d.doc
+                ));
+            }
+            s.push('\n');
+        } else {
+            s.push_str(&format!("{} (version {}): {}\n", k.kind(), k.version(), k.doc()));
+            for i in &inputs {
+                let tag = if i.many { "list" } else if i.required { "required" } else { "optional" };
+                s.push_str(&format!("  input  {:<22} {tag}: {}\n", i.name, i.doc));
+            }
+            for d in &docs {
+                let unit = if d.unit.is_empty() { String::new() } else { format!(" [{}]", d.unit) };
+                s.push_str(&format!(
+                    "  param  {:<22} {} = {}{unit}: {}\n",
+                    d.name,
+                    d.ty.replace(' ', ""),
+                    d.default.unwrap_or("(required)"),
+                    d.doc
+                ));
+            }
+            s.push('\n');
+        }
+    }
+    Ok(s)
+}

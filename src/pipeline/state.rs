@@ -1,0 +1,284 @@
+//! Fingerprints, content hashes and the per-stage state records.
+//!
+//! | hashed into a stage's fingerprint | why                                  |
+//! |-----------------------------------|--------------------------------------|
+//! | kind name and kind version        | a semantic change of the code        |
+//! | canonical params (JSON, struct order, defaults filled) | the configuration |
+//! | the pipeline's base seed          | randomness                           |
+//! | content hash of every input       | the data it reads                    |
+//!
+//! Not hashed: wall-clock time, thread count, stage name (renaming a stage
+//! keeps its cache), the compiler version (bump the kind version instead).
+//!
+//! A stage is fresh iff its recorded fingerprint equals the current one and
+//! every output exists with its recorded size and mtime (`--verify`: its
+//! recorded BLAKE3 hash). State files are written atomically (temp + rename).
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::UNIX_EPOCH;
+
+use serde::{Deserialize, Serialize};
+
+use crate::stages::Metrics;
+
+/// Size and modification time of one file: the cheap freshness check.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FileStamp {
+    /// Path relative to the output root ("" for a single file).
+    pub rel: String,
+    pub size: u64,
+    pub mtime_ns: i128,
+}
+
+/// One recorded output: where it is, its stamps and its content hash.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OutputRecord {
+    pub path: String,
+    pub hash: String,
+    pub stamps: Vec<FileStamp>,
+}
+
+/// What the engine remembers of a stage's last successful run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StageState {
+    pub fingerprint: String,
+    pub kind: String,
+    pub version: u32,
+    pub params: serde_json::Value,
+    pub seed: u64,
+    /// Input name → content hashes of the upstream outputs, in order.
+    pub inputs: BTreeMap<String, Vec<String>>,
+    pub outputs: BTreeMap<String, OutputRecord>,
+    pub metrics: Metrics,
+    pub seconds: f64,
+    pub finished_at: String,
+}
+
+/// What goes into a fingerprint, field by field (so a difference can be explained).
+#[derive(Debug, Clone, Serialize)]
+pub struct FingerprintInput<'a> {
+    pub kind: &'a str,
+    pub version: u32,
+    pub params: &'a serde_json::Value,
+    pub seed: u64,
+    pub inputs: &'a BTreeMap<String, Vec<String>>,
+}
+
+impl FingerprintInput<'_> {
+    pub fn hash(&self) -> String {
+        let json = serde_json::to_vec(self).expect("fingerprint input serialises");
+        blake3::hash(&json).to_hex()[..32].to_string()
+    }
+}
+
+/// Why a stage must run: the first difference found, cargo-fingerprint style.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum Dirty {
+    NeverRun,
+    StateDamaged { message: String },
+    CodeVersionChanged { old: u32, new: u32 },
+    KindChanged { old: String, new: String },
+    ParamChanged { key: String, old: serde_json::Value, new: serde_json::Value },
+    SeedChanged { old: u64, new: u64 },
+    InputChanged { input: String, upstream: String },
+    UpstreamStale { upstream: String },
+    OutputMissing { output: String, path: String },
+    OutputModified { output: String, path: String },
+    SourceChanged { path: String },
+    Forced,
+}
+
+impl std::fmt::Display for Dirty {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Dirty::NeverRun => write!(f, "never run"),
+            Dirty::StateDamaged { message } => write!(f, "state file damaged ({message})"),
+            Dirty::CodeVersionChanged { old, new } => write!(f, "stage code version changed from {old} to {new}"),
+            Dirty::KindChanged { old, new } => write!(f, "kind changed from `{old}` to `{new}`"),
+            Dirty::ParamChanged { key, old, new } => write!(f, "the parameter `{key}` changed from {} to {}", show(old), show(new)),
+            Dirty::SeedChanged { old, new } => write!(f, "the seed changed from {old} to {new}"),
+            Dirty::InputChanged { input, upstream } => write!(f, "input `{input}` changed (from `{upstream}`)"),
+            Dirty::UpstreamStale { upstream } => write!(f, "upstream stage `{upstream}` is stale"),
+            Dirty::OutputMissing { output, path } => write!(f, "output `{output}` is missing ({path})"),
+            Dirty::OutputModified { output, path } => write!(f, "output `{output}` was modified ({path})"),
+            Dirty::SourceChanged { path } => write!(f, "source file changed ({path})"),
+            Dirty::Forced => write!(f, "forced"),
+        }
+    }
+}
+
+fn show(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::Null => "(unset)".into(),
+        other => other.to_string(),
+    }
+}
+
+/// First parameter that differs between two canonical param objects.
+pub fn param_diff(old: &serde_json::Value, new: &serde_json::Value) -> Option<(String, serde_json::Value, serde_json::Value)> {
+    let empty = serde_json::Map::new();
+    let o = old.as_object().unwrap_or(&empty);
+    let n = new.as_object().unwrap_or(&empty);
+    for (k, nv) in n {
+        let ov = o.get(k).cloned().unwrap_or(serde_json::Value::Null);
+        if &ov != nv {
+            return Some((k.clone(), ov, nv.clone()));
+        }
+    }
+    for (k, ov) in o {
+        if !n.contains_key(k) {
+            return Some((k.clone(), ov.clone(), serde_json::Value::Null));
+        }
+    }
+    None
+}
+
+fn mtime_ns(meta: &fs::Metadata) -> i128 {
+    meta.modified()
+        .ok()
+        .and_then(|t| t.duration_since(UNIX_EPOCH).ok())
+        .map(|d| d.as_nanos() as i128)
+        .unwrap_or(0)
+}
+
+/// Files under `root` (itself if a file), sorted by relative path.
+pub fn list_files(root: &Path) -> std::io::Result<Vec<(String, PathBuf)>> {
+    let meta = fs::metadata(root)?;
+    if meta.is_file() {
+        return Ok(vec![(String::new(), root.to_path_buf())]);
+    }
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in fs::read_dir(&dir)? {
+            let p = entry?.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(root).unwrap_or(&p).to_string_lossy().replace('\\', "/");
+                out.push((rel, p));
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Size/mtime stamps of a file or every file of a directory.
+pub fn stamps(root: &Path) -> std::io::Result<Vec<FileStamp>> {
+    list_files(root)?
+        .into_iter()
+        .map(|(rel, p)| {
+            let m = fs::metadata(&p)?;
+            Ok(FileStamp { rel, size: m.len(), mtime_ns: mtime_ns(&m) })
+        })
+        .collect()
+}
+
+/// BLAKE3 of a file (memory-mapped, multi-threaded for large files).
+pub fn hash_file(path: &Path) -> std::io::Result<blake3::Hash> {
+    let mut h = blake3::Hasher::new();
+    h.update_mmap_rayon(path)?;
+    Ok(h.finalize())
+}
+
+/// Content hash of a file, or of a directory as the hash of its (path, file hash) list.
+pub fn hash_path(root: &Path) -> std::io::Result<String> {
+    let files = list_files(root)?;
+    if files.len() == 1 && files[0].0.is_empty() {
+        return Ok(hash_file(&files[0].1)?.to_hex().to_string());
+    }
+    let mut h = blake3::Hasher::new();
+    for (rel, p) in files {
+        h.update(rel.as_bytes());
+        h.update(&[0]);
+        h.update(hash_file(&p)?.as_bytes());
+    }
+    Ok(h.finalize().to_hex().to_string())
+}
+
+/// Records an output as it is now on disk.
+pub fn record_output(workspace: &Path, rel_path: &Path) -> std::io::Result<OutputRecord> {
+    let abs = workspace.join(rel_path);
+    Ok(OutputRecord {
+        path: rel_path.to_string_lossy().to_string(),
+        hash: hash_path(&abs)?,
+        stamps: stamps(&abs)?,
+    })
+}
+
+/// Whether an output on disk still matches its record: `None` if it does.
+pub fn check_output(workspace: &Path, rec: &OutputRecord, verify: bool) -> Option<bool> {
+    let abs = workspace.join(&rec.path);
+    match stamps(&abs) {
+        Err(_) => Some(false), // missing
+        Ok(s) if s != rec.stamps => Some(true),
+        Ok(_) if verify => match hash_path(&abs) {
+            Ok(h) if h == rec.hash => None,
+            _ => Some(true),
+        },
+        Ok(_) => None,
+    }
+}
+
+/// Where the engine keeps its state inside a workspace.
+#[derive(Debug, Clone)]
+pub struct Dirs {
+    pub root: PathBuf,
+}
+
+impl Dirs {
+    pub fn new(workspace: &Path) -> Self {
+        Self { root: workspace.join(".pipeline") }
+    }
+    pub fn state_file(&self, pipeline: &str, stage: &str) -> PathBuf {
+        self.root.join("state").join(pipeline).join(format!("{}.json", file_safe(stage)))
+    }
+    pub fn cache_dir(&self, fingerprint: &str) -> PathBuf {
+        self.root.join("cache").join(fingerprint)
+    }
+    pub fn tmp_dir(&self) -> PathBuf {
+        self.root.join("tmp")
+    }
+    pub fn runs_dir(&self) -> PathBuf {
+        self.root.join("runs")
+    }
+    pub fn lock_file(&self) -> PathBuf {
+        self.root.join("lock")
+    }
+}
+
+/// A stage name as a file name (`@` and `,` are fine on every filesystem we target; `/` is not).
+pub fn file_safe(s: &str) -> String {
+    s.replace(['/', '\\'], "_")
+}
+
+/// Loads a stage's state: `Ok(None)` if never run, `Err` with a message if damaged.
+pub fn load_state(path: &Path) -> Result<Option<StageState>, String> {
+    match fs::read(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e.to_string()),
+        Ok(bytes) => serde_json::from_slice(&bytes).map(Some).map_err(|e| format!("{}: {e}", path.display())),
+    }
+}
+
+/// Writes `bytes` to `path` atomically: a temporary sibling, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    fs::create_dir_all(dir)?;
+    let tmp = dir.join(format!(".{}.tmp{}", path.file_name().and_then(|s| s.to_str()).unwrap_or("x"), std::process::id()));
+    {
+        let mut f = fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    fs::rename(&tmp, path)
+}
+
+pub fn save_state(path: &Path, st: &StageState) -> std::io::Result<()> {
+    write_atomic(path, &serde_json::to_vec_pretty(st).expect("state serialises"))
+}
