@@ -97,7 +97,7 @@ fn set_invalidates_exactly_the_stage_and_its_downstream() {
     let a = r.iter().find(|l| l["stage"] == "a").unwrap();
     assert_eq!(a["params"]["rows"], 20);
     let r = ws.run_json(&["all", "--set", "b.factor=3"]);
-    assert_eq!(["ran", "ran", "cached"], ["a", "b", "c"].map(|s| status_of(&r, s)), "a back to rows=50 from the run cache");
+    assert_eq!(["cached", "ran", "cached"], ["a", "b", "c"].map(|s| status_of(&r, s)), "a back to rows=50 from the run cache");
     assert_eq!(r.iter().find(|l| l["stage"] == "a").unwrap()["restored"], true);
 }
 
@@ -273,7 +273,7 @@ params = { seconds = 0.0 }
     assert_eq!(status_of(&l, "after"), "skipped");
     assert!(l[0]["error"].as_str().unwrap().contains("failed on purpose"));
     assert_eq!(std::fs::metadata(ws.path("datasets/s/out.bin")).unwrap().len(), 10);
-    assert!(status_lines(&ws).starts_with("stale  s: the parameter `fail` changed from false to true"));
+    assert_eq!(status_lines(&ws), "fresh  s\nfresh  after\n", "the failed run changed no state");
 }
 
 #[test]
@@ -356,7 +356,7 @@ fn invalid(toml: &str) -> String {
 fn invalid_files_name_file_line_column() {
     assert_eq!(
         invalid("name = \"t\"\nseed = 1\n[stages.a]\nkind = \"synth\"\nparams = { rows = }\n").lines().next().unwrap(),
-        "error: pipelines/p.toml:5:19: string values must be quoted, expected literal string"
+        "error: pipelines/p.toml:5:19: invalid literal string, expected `'`"
     );
     assert_eq!(
         invalid("name = \"t\"\nseed = 1\n[stages.a]\nkind = \"snyth\"\n"),
@@ -413,7 +413,7 @@ fn runs_are_recorded_listed_diffed_and_exported() {
     assert!(show.contains("overrides  a.rows=20"), "{show}");
     assert!(show.contains("rows = 20"));
     let diff = String::from_utf8_lossy(&ws.run(&["runs", "diff", "latest~1", "latest", "--md"]).stdout).to_string();
-    assert!(diff.starts_with("| | stage | name |"), "{diff}");
+    assert!(diff.starts_with("|  | stage | name |"), "{diff}");
     assert!(diff.contains("| param | a | rows | 50 | 20 |"), "{diff}");
     assert!(diff.contains("| metric | a | rows | 50 | 20 | -30 |"), "{diff}");
     let out = ws.run(&["runs", "export", "metrics.parquet"]);

@@ -97,8 +97,9 @@ impl RunRecord {
 /// A new sortable run id: UTC time plus a few hex digits against collisions.
 pub fn new_run_id() -> String {
     let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
-    let tag = blake3::hash(format!("{nanos}-{}", std::process::id()).as_bytes()).to_hex()[..4].to_string();
-    format!("{}-{tag}", super::clock::compact(super::clock::now_secs()))
+    let tag = blake3::hash(format!("{nanos}-{}", std::process::id()).as_bytes()).to_hex()[..2].to_string();
+    // Milliseconds keep ids in start order within a second; the tag guards against ties.
+    format!("{}-{:03}{tag}", super::clock::compact((nanos / 1_000_000_000) as u64), (nanos / 1_000_000) % 1000)
 }
 
 /// All run records, oldest first. Unreadable records are skipped with a warning.
