@@ -434,3 +434,13 @@ fn stages_lists_every_kind_with_parameter_docs() {
     assert!(text.contains("  param  path                   String = (required): Path of the file or folder"));
 }
 
+
+#[test]
+fn identical_stages_under_two_names_compute_once_even_with_jobs() {
+    let ws = Ws::new("name = \"t\"\nseed = 1\n[stages.x]\nkind = \"synth\"\n[stages.y]\nkind = \"synth\"\n");
+    let r = ws.run_json(&["all", "--jobs", "2"]);
+    let mut st = [status_of(&r, "x"), status_of(&r, "y")];
+    st.sort();
+    assert_eq!(st, ["cached", "ran"], "the second is restored from the run cache");
+    assert_eq!(std::fs::read(ws.path("datasets/x/data.parquet")).unwrap(), std::fs::read(ws.path("datasets/y/data.parquet")).unwrap());
+}

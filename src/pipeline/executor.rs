@@ -201,6 +201,7 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
     std::thread::scope(|scope| -> Result<()> {
         let (tx, rx) = mpsc::channel::<(usize, Job, Result<(StageState, bool)>, f64)>();
         let mut running = 0usize;
+        let mut inflight: std::collections::BTreeSet<String> = std::collections::BTreeSet::new();
         loop {
             // Dispatch every ready stage (all selected upstreams finished).
             let mut k = 0;
@@ -262,6 +263,14 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
                         let (Some(fingerprint), Some(input_hashes)) = (fp, ih) else {
                             unreachable!("upstreams finished, so input hashes are known")
                         };
+                        if inflight.contains(&fingerprint) {
+                            // The same computation is running under another name: wait for it,
+                            // then restore its outputs from the run cache.
+                            pending.insert(k, idx);
+                            k += 1;
+                            continue;
+                        }
+                        inflight.insert(fingerprint.clone());
                         let job = Job { fingerprint, input_hashes, reason };
                         let tx = tx.clone();
                         let dirs = dirs.clone();
@@ -282,6 +291,7 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
             }
             let (idx, job, res, secs) = rx.recv().expect("a worker is running");
             running -= 1;
+            inflight.remove(&job.fingerprint);
             let inst = &p.instances[idx];
             let rep = match res {
                 Ok((st, restored)) => {
