@@ -285,3 +285,50 @@ pub fn numeric_columns(df: &DataFrame) -> Vec<String> {
         .map(|c| c.name().to_string())
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn meta() -> FileMeta {
+        FileMeta { stage: "t".into(), kind: "test".into(), ..Default::default() }
+    }
+
+    #[test]
+    fn shards_read_back_in_shard_order() {
+        let dir = tempfile::tempdir().unwrap();
+        let shards: Vec<Table> = (0..12).map(|k| Table::new().i64("k", "", vec![k; 3]).f64("x", "m", vec![k as f64 * 0.5; 3])).collect();
+        write_shards(dir.path(), &shards, &meta()).unwrap();
+        let df = read_table(dir.path()).unwrap();
+        assert_eq!(df.height(), 36);
+        let k = column_f64(&df, "k", dir.path()).unwrap();
+        let want: Vec<f64> = (0..12).flat_map(|k| [k as f64; 3]).collect();
+        assert_eq!(k, want, "shard=10 sorts after shard=9");
+    }
+
+    #[test]
+    fn column_errors_name_file_column_and_row() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.parquet");
+        let t = Table::new().f64("x", "m", vec![1.0, f64::NAN]).str("name", vec!["a".into(), "b".into()]).bool("ok", vec![true, false]);
+        write_parquet(&p, &t, &meta()).unwrap();
+        let df = read_table(&p).unwrap();
+        let e = column_f64(&df, "x", &p).unwrap_err().to_string();
+        assert_eq!(e, format!("{}: column `x`, row 1: NaN is not a finite number", p.display()));
+        let e = column_f64(&df, "y", &p).unwrap_err().to_string();
+        assert_eq!(e, format!("{}: missing column `y` (columns: x, name, ok)", p.display()));
+        let e = column_f64(&df, "name", &p).unwrap_err().to_string();
+        assert!(e.ends_with("column `name` is str, expected a numeric column"), "{e}");
+        assert_eq!(column_f64(&df, "ok", &p).unwrap(), vec![1.0, 0.0]);
+        assert_eq!(numeric_columns(&df), vec!["x", "ok"]);
+    }
+
+    #[test]
+    fn ragged_tables_are_rejected_before_writing() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.parquet");
+        let t = Table::new().f64("x", "m", vec![1.0, 2.0]).f64("y", "m", vec![1.0]);
+        assert!(write_parquet(&p, &t, &meta()).unwrap_err().to_string().contains("column `y` has 1 rows, expected 2"));
+        assert!(!p.exists());
+    }
+}
