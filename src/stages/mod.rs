@@ -6,8 +6,13 @@
 //! [`StageCtx`]. Stages know nothing about caching: the engine gives them
 //! temporary output paths and moves the results into place on success.
 
+pub mod gpc_cv;
+pub mod gpc_train;
+pub mod gpr_cv;
+pub mod gpr_train;
 pub mod params;
 pub mod source;
+pub mod split;
 pub mod testing;
 
 use std::collections::BTreeMap;
@@ -156,6 +161,11 @@ pub fn registry() -> Vec<Box<dyn DynStage>> {
         kind::<testing::Sleep>(),
         kind::<testing::Synth>(),
         kind::<testing::Scale>(),
+        kind::<split::Split>(),
+        kind::<gpc_train::GpcTrain>(),
+        kind::<gpc_cv::GpcCv>(),
+        kind::<gpr_train::GprTrain>(),
+        kind::<gpr_cv::GprCv>(),
     ]
 }
 

@@ -1,0 +1,319 @@
+//! Fitting a binary GP classifier (Laplace or EP) with hyperparameter search,
+//! and the saved model that predicts from raw feature rows.
+//!
+//! The objective is the approximate log marginal likelihood (Laplace: GPML
+//! eq. 3.32 with gradient Alg. 5.1; EP: eq. 3.65 with Alg. 5.2), maximised
+//! over log-hyperparameters by [`super::optimise::minimize`]. Between
+//! evaluations the Newton mode (a) or the EP sites (τ̃, ν̃) are carried over
+//! as warm starts; each restart begins cold.
+//!
+//! A [`GpcModel`] stores what prediction needs — kernel, standardisation,
+//! standardised training inputs, the predictive weights β (Laplace ∇log p at
+//! the mode; EP b of Alg. 5.2) and W½ or S̃½ — and refactors
+//! B = I + W½KW½ when loaded, instead of storing an n×n factor.
+
+use std::cell::RefCell;
+use std::path::Path;
+
+use faer::Mat;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::ep::{ep_fit, ep_gradient, EpOptions};
+use super::kernel::{Inputs, Kernel};
+use super::laplace::{laplace_gradient, laplace_mode, laplace_predict_latent, NewtonOptions};
+use super::likelihood::Likelihood;
+use super::linalg::chol_in_place;
+use super::optimise::{minimize, OptOptions, StopReason};
+use super::regression::FitReport;
+use super::{restart_starts, GpError, HyperBounds, Standardizer};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    Laplace,
+    Ep,
+}
+
+impl Method {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Laplace => "laplace",
+            Method::Ep => "ep",
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct GpcConfig {
+    pub method: Method,
+    pub likelihood: Likelihood,
+    /// Initial (or, without optimisation, fixed) kernel.
+    pub kernel: Kernel,
+    pub optimize: bool,
+    pub restarts: usize,
+    pub seed: u64,
+    pub bounds: HyperBounds,
+    pub newton: NewtonOptions,
+    pub ep: EpOptions,
+    pub opt: OptOptions,
+}
+
+impl GpcConfig {
+    pub fn new(method: Method, likelihood: Likelihood, kernel: Kernel) -> Self {
+        GpcConfig {
+            method,
+            likelihood,
+            kernel,
+            optimize: true,
+            restarts: 0,
+            seed: 0,
+            bounds: HyperBounds::default(),
+            newton: NewtonOptions::default(),
+            ep: EpOptions::default(),
+            opt: OptOptions::default(),
+        }
+    }
+}
+
+/// A fitted classifier on standardised inputs.
+#[derive(Debug, Clone)]
+pub struct GpcFit {
+    pub kernel: Kernel,
+    pub lml: f64,
+    pub beta: Vec<f64>,
+    pub sqrt_w: Vec<f64>,
+    pub l: Mat<f64>,
+    pub jitter: f64,
+    pub report: FitReport,
+    /// Newton iterations or EP sweeps, summed over all evaluations.
+    pub inner_iterations: usize,
+    /// EP: did the final sites converge (always true for Laplace).
+    pub converged: bool,
+}
+
+#[derive(Clone)]
+enum Warm {
+    None,
+    Laplace(Vec<f64>),
+    Ep(Vec<f64>, Vec<f64>),
+}
+
+struct Eval {
+    lml: f64,
+    grad: Option<Vec<f64>>,
+    beta: Vec<f64>,
+    sqrt_w: Vec<f64>,
+    l: Mat<f64>,
+    jitter: f64,
+    inner: usize,
+    converged: bool,
+    warm: Warm,
+}
+
+fn evaluate(cfg: &GpcConfig, x: &Inputs, y: &[f64], kernel: &Kernel, warm: &Warm, with_grad: bool) -> Result<Eval, GpError> {
+    let k = kernel.gram(x);
+    match cfg.method {
+        Method::Laplace => {
+            let wa = if let Warm::Laplace(a) = warm { Some(a.as_slice()) } else { None };
+            let p = laplace_mode(&k, y, cfg.likelihood, wa, cfg.newton)?;
+            let grad = with_grad.then(|| laplace_gradient(kernel, x, &k, &p));
+            Ok(Eval {
+                lml: p.lml,
+                grad,
+                warm: Warm::Laplace(p.a.clone()),
+                beta: p.dlogp,
+                sqrt_w: p.sqrt_w,
+                l: p.l,
+                jitter: p.jitter,
+                inner: p.newton_iterations,
+                converged: true,
+            })
+        }
+        Method::Ep => {
+            if cfg.likelihood != Likelihood::Probit {
+                return Err(GpError::Invalid("ep supports the probit likelihood only (got logit)".into()));
+            }
+            let ws = if let Warm::Ep(t, n) = warm { Some((t.as_slice(), n.as_slice())) } else { None };
+            let p = ep_fit(&k, y, ws, cfg.ep)?;
+            let grad = with_grad.then(|| ep_gradient(kernel, x, &p));
+            Ok(Eval {
+                lml: p.log_z,
+                grad,
+                warm: Warm::Ep(p.tau.clone(), p.nu.clone()),
+                beta: p.b,
+                sqrt_w: p.sqrt_tau,
+                l: p.l,
+                jitter: p.jitter,
+                inner: p.sweeps,
+                converged: p.converged,
+            })
+        }
+    }
+}
+
+/// Fits a classifier to standardised inputs `x` and labels `y` ∈ {−1, +1}.
+///
+/// # Errors
+/// Invalid configuration (EP with logit), fewer than two points, or a
+/// numerical failure at the final hyperparameters.
+pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError> {
+    if x.n < 2 || y.len() != x.n {
+        return Err(GpError::Invalid(format!("need at least two labelled points (got {} inputs, {} labels)", x.n, y.len())));
+    }
+    if cfg.method == Method::Ep && cfg.likelihood != Likelihood::Probit {
+        return Err(GpError::Invalid("ep supports the probit likelihood only (got logit)".into()));
+    }
+    let mut inner = 0usize;
+    let (kernel, report, warm) = if !cfg.optimize {
+        (cfg.kernel.clone(), FitReport { evaluations: 1, iterations: 0, stop: StopReason::Fixed, best_start: 0 }, Warm::None)
+    } else {
+        let (lo, hi) = cfg.bounds.for_kernel(&cfg.kernel, x.d);
+        let mut best: Option<(f64, Vec<f64>, usize, StopReason, Warm)> = None;
+        let (mut evaluations, mut iterations) = (0, 0);
+        for (r, start) in restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed).into_iter().enumerate() {
+            let warm = RefCell::new(Warm::None);
+            let inner_cell = RefCell::new(0usize);
+            let obj = |theta: &[f64]| -> (f64, Vec<f64>) {
+                let k = Kernel { kind: cfg.kernel.kind, theta: theta.to_vec() };
+                let w = warm.borrow().clone();
+                match evaluate(cfg, x, y, &k, &w, true) {
+                    Ok(e) => {
+                        *inner_cell.borrow_mut() += e.inner;
+                        *warm.borrow_mut() = e.warm;
+                        (-e.lml, e.grad.unwrap_or_default().iter().map(|g| -g).collect())
+                    }
+                    Err(_) => (f64::INFINITY, vec![f64::NAN; theta.len()]),
+                }
+            };
+            let res = minimize(obj, &start, &lo, &hi, &cfg.opt);
+            evaluations += res.evaluations;
+            iterations += res.iterations;
+            inner += *inner_cell.borrow();
+            if res.f.is_finite() && best.as_ref().is_none_or(|b| res.f < b.0) {
+                best = Some((res.f, res.x, r, res.stop, warm.into_inner()));
+            }
+        }
+        let (_, theta, best_start, stop, warm) =
+            best.ok_or_else(|| GpError::NonFinite { what: "approximate marginal likelihood at every start".into() })?;
+        (Kernel { kind: cfg.kernel.kind, theta }, FitReport { evaluations, iterations, stop, best_start }, warm)
+    };
+    let e = evaluate(cfg, x, y, &kernel, &warm, false)?;
+    inner += e.inner;
+    Ok(GpcFit {
+        kernel,
+        lml: e.lml,
+        beta: e.beta,
+        sqrt_w: e.sqrt_w,
+        l: e.l,
+        jitter: e.jitter,
+        report,
+        inner_iterations: inner,
+        converged: e.converged,
+    })
+}
+
+/// A saved classifier: everything prediction from raw rows needs.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GpcModel {
+    pub label: String,
+    /// `ep` or `laplace`.
+    pub method: String,
+    pub likelihood: Likelihood,
+    pub features: Vec<String>,
+    pub kernel: Kernel,
+    pub standardizer: Standardizer,
+    /// Standardised training inputs.
+    pub x_train: Inputs,
+    /// Predictive mean weights: f̄* = k*ᵀβ.
+    pub beta: Vec<f64>,
+    /// W½ (Laplace) or S̃½ (EP) at the fit.
+    pub sqrt_w: Vec<f64>,
+    /// Jitter added to B's diagonal at the fit.
+    pub jitter: f64,
+    pub lml: f64,
+    #[serde(skip)]
+    l: Option<Mat<f64>>,
+}
+
+impl GpcModel {
+    pub fn from_fit(label: &str, method: Method, likelihood: Likelihood, features: Vec<String>, standardizer: Standardizer, x_train: Inputs, fit: &GpcFit) -> Self {
+        GpcModel {
+            label: label.to_string(),
+            method: method.as_str().to_string(),
+            likelihood,
+            features,
+            kernel: fit.kernel.clone(),
+            standardizer,
+            x_train,
+            beta: fit.beta.clone(),
+            sqrt_w: fit.sqrt_w.clone(),
+            jitter: fit.jitter,
+            lml: fit.lml,
+            l: Some(fit.l.clone()),
+        }
+    }
+
+    /// Reads the JSON written by `gpc_train` and refactors B.
+    pub fn load(path: &Path) -> Result<GpcModel, GpError> {
+        let io = |m: String| GpError::Io { path: path.to_path_buf(), message: m };
+        let text = std::fs::read_to_string(path).map_err(|e| io(e.to_string()))?;
+        let mut m: GpcModel = serde_json::from_str(&text).map_err(|e| io(format!("not a gpc model: {e}")))?;
+        let n = m.x_train.n;
+        if m.beta.len() != n || m.sqrt_w.len() != n || m.x_train.data.len() != n * m.x_train.d || m.features.len() != m.x_train.d {
+            return Err(io("inconsistent model sizes (training inputs, weights and features disagree)".into()));
+        }
+        m.refactor().map_err(|e| io(e.to_string()))?;
+        Ok(m)
+    }
+
+    pub fn save(&self, path: &Path) -> Result<(), GpError> {
+        let text = serde_json::to_string(self).map_err(|e| GpError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        std::fs::write(path, text).map_err(|e| GpError::Io { path: path.to_path_buf(), message: e.to_string() })
+    }
+
+    fn refactor(&mut self) -> Result<(), GpError> {
+        let k = self.kernel.gram(&self.x_train);
+        let n = self.x_train.n;
+        let sw = &self.sqrt_w;
+        let mut b = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)] * sw[j]);
+        for i in 0..n {
+            b[(i, i)] += 1.0 + self.jitter;
+        }
+        chol_in_place(&mut b, "gpc model B")?;
+        self.l = Some(b);
+        Ok(())
+    }
+
+    fn factor(&self) -> std::borrow::Cow<'_, Mat<f64>> {
+        match &self.l {
+            Some(l) => std::borrow::Cow::Borrowed(l),
+            None => {
+                let mut c = self.clone();
+                // A model built by deserialising without `load`: refactor on the fly.
+                match c.refactor() {
+                    Ok(()) => std::borrow::Cow::Owned(c.l.take().unwrap_or_else(|| Mat::identity(self.x_train.n, self.x_train.n))),
+                    Err(_) => std::borrow::Cow::Owned(Mat::identity(self.x_train.n, self.x_train.n)),
+                }
+            }
+        }
+    }
+
+    /// Latent predictive mean and variance for raw rows in `self.features` order.
+    pub fn predict_latent(&self, x: &[Vec<f64>]) -> Vec<(f64, f64)> {
+        let l = self.factor();
+        let kss = self.kernel.prior_variance();
+        x.par_iter()
+            .map(|row| {
+                let z = self.standardizer.apply(row);
+                let ks = self.kernel.cross(&self.x_train, &z);
+                laplace_predict_latent(&ks, kss, &self.beta, &self.sqrt_w, &l)
+            })
+            .collect()
+    }
+
+    /// P(label = +1) for raw (unstandardised) rows given in `self.features` order.
+    pub fn predict_proba(&self, x: &[Vec<f64>]) -> Vec<f64> {
+        self.predict_latent(x).into_iter().map(|(m, v)| self.likelihood.predictive_probability(m, v)).collect()
+    }
+}

@@ -1,0 +1,284 @@
+//! Expectation propagation for binary GP classification with the probit
+//! likelihood (GPML Alg. 3.5 sites, Alg. 3.6 prediction, Alg. 5.2 gradient).
+//!
+//! **Schedule.** GPML's Alg. 3.5 updates one site at a time with a rank-one
+//! update of Σ (O(n²) each, n³ memory-bound operations per sweep). Here all
+//! sites are updated together from the current marginals ("parallel EP"),
+//! then Σ and μ are recomputed from chol(B), B = I + S̃½KS̃½, exactly as GPML
+//! does after each sweep for stability. A sweep is therefore one Cholesky
+//! and one triangular solve, both BLAS-3. The fixed points are the same
+//! moment-matching equations, so converged sites and log Z agree with the
+//! sequential schedule. Parallel updates can overshoot, so the step is
+//! damped (τ̃ ← (1−η)τ̃ + ητ̃_new, same for ν̃) and η is halved whenever the
+//! largest site change grows from one sweep to the next.
+//!
+//! **Site update** (GPML eqs. 3.56–3.59): cavity τ₋ = 1/Σ_ii − τ̃_i,
+//! ν₋ = μ_i/Σ_ii − ν̃_i; z = y μ₋/√(1+σ₋²), r = N(z)/Φ(z) (stable for very
+//! negative z, see [`super::special`]); μ̂ = μ₋ + yσ₋²r/√(1+σ₋²),
+//! σ̂² = σ₋² − σ₋⁴r(z + r)/(1+σ₋²); τ̃ = 1/σ̂² − τ₋ clamped at ≥ 0,
+//! ν̃ = μ̂/σ̂² − ν₋. Sites whose cavity variance would be negative keep their
+//! old values for that sweep.
+//!
+//! **log Z_EP** (GPML eqs. 3.65, 3.73–3.74, as in the toolbox's `infEP`),
+//! from the sites and the cavities of the final Σ. **Gradient** (Alg. 5.2):
+//! ½ tr((bbᵀ − S̃½B⁻¹S̃½) ∂K), b = ν̃ − S̃½Lᵀ\(L\S̃½Kν̃); it assumes converged
+//! sites, which is why the tolerance is tight.
+//!
+//! Warm start: the sites of the previous hyperparameters are reused when
+//! they give a higher log Z than fresh (zero) sites.
+
+use faer::Mat;
+
+use super::linalg::{chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, mat_vec, solve_lower, solve_lower_mat, solve_lower_t};
+use super::special::{log_norm_cdf, norm_pdf_over_cdf};
+use super::GpError;
+use super::kernel::{Inputs, Kernel};
+
+#[derive(Debug, Clone, Copy)]
+pub struct EpOptions {
+    /// Stop when the largest site change, relative to 1 + |site|, is below this.
+    pub site_tol: f64,
+    pub max_sweeps: usize,
+    /// Initial damping η ∈ (0, 1].
+    pub damping: f64,
+}
+
+impl Default for EpOptions {
+    fn default() -> Self {
+        EpOptions { site_tol: 1e-8, max_sweeps: 300, damping: 0.8 }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct EpPosterior {
+    pub log_z: f64,
+    pub tau: Vec<f64>,
+    pub nu: Vec<f64>,
+    pub sqrt_tau: Vec<f64>,
+    /// b = ν̃ − S̃½Lᵀ\(L\S̃½Kν̃): predictive mean weights (f̄* = k*ᵀb) and gradient vector.
+    pub b: Vec<f64>,
+    /// chol(I + S̃½KS̃½) (+ jitter).
+    pub l: Mat<f64>,
+    pub jitter: f64,
+    pub sweeps: usize,
+    pub converged: bool,
+}
+
+/// Σ's diagonal, μ, log Z and the factor for given sites.
+struct Marginals {
+    l: Mat<f64>,
+    jitter: f64,
+    sigma_diag: Vec<f64>,
+    mu: Vec<f64>,
+    log_z: f64,
+}
+
+fn marginals(k: &Mat<f64>, y: &[f64], tau: &[f64], nu: &[f64]) -> Result<Marginals, GpError> {
+    let n = y.len();
+    let sw: Vec<f64> = tau.iter().map(|t| t.max(0.0).sqrt()).collect();
+    let mut l = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)] * sw[j]);
+    for i in 0..n {
+        l[(i, i)] += 1.0;
+    }
+    let jitter = chol_in_place(&mut l, "ep B = I + S½KS½")?;
+    let knu = mat_t_vec(k.as_ref(), nu);
+    let (sigma_diag, mu) = if tau.iter().all(|t| *t == 0.0) {
+        // Fresh sites: Σ = K, no solve needed.
+        ((0..n).map(|j| k[(j, j)]).collect::<Vec<f64>>(), knu)
+    } else {
+        // V = L\(S½K): Σ = K − VᵀV.
+        let mut v = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)]);
+        solve_lower_mat(&l, &mut v);
+        let sigma_diag: Vec<f64> = (0..n)
+            .map(|j| {
+                let c = v.col_as_slice(j);
+                k[(j, j)] - dot(c, c)
+            })
+            .collect();
+        let vnu = mat_vec(v.as_ref(), nu);
+        let vtvnu = mat_t_vec(v.as_ref(), &vnu);
+        (sigma_diag, (0..n).map(|i| knu[i] - vtvnu[i]).collect())
+    };
+    // −log Z as in GPML's infEP (zero prior mean).
+    let mut nlz = half_log_det(&l) - 0.5 * dot(nu, &mu);
+    for i in 0..n {
+        let tc = 1.0 / sigma_diag[i] - tau[i];
+        let nc = mu[i] / sigma_diag[i] - nu[i];
+        if !(tc > 0.0) || !sigma_diag[i].is_finite() {
+            return Err(GpError::NonFinite { what: format!("ep cavity variance at point {i}") });
+        }
+        let mc = nc / tc;
+        let lz = log_norm_cdf(y[i] * mc / (1.0 + 1.0 / tc).sqrt());
+        nlz -= lz;
+        nlz -= 0.5 * nc * (tau[i] / tc * nc - 2.0 * nu[i]) / (tau[i] + tc);
+        nlz += 0.5 * nu[i] * nu[i] / (tc + tau[i]);
+        nlz -= 0.5 * (tau[i] / tc).ln_1p();
+    }
+    if !nlz.is_finite() {
+        return Err(GpError::NonFinite { what: "ep log marginal likelihood".into() });
+    }
+    Ok(Marginals { l, jitter, sigma_diag, mu, log_z: -nlz })
+}
+
+/// Runs EP to convergence on the Gram matrix `k` (full storage).
+pub fn ep_fit(k: &Mat<f64>, y: &[f64], warm: Option<(&[f64], &[f64])>, opts: EpOptions) -> Result<EpPosterior, GpError> {
+    let n = y.len();
+    let mut tau = vec![0.0; n];
+    let mut nu = vec![0.0; n];
+    let mut m = marginals(k, y, &tau, &nu)?;
+    if let Some((wt, wn)) = warm {
+        if let Ok(mw) = marginals(k, y, wt, wn) {
+            if mw.log_z > m.log_z {
+                tau = wt.to_vec();
+                nu = wn.to_vec();
+                m = mw;
+            }
+        }
+    }
+    let mut eta = opts.damping.clamp(1e-3, 1.0);
+    let mut prev_change = f64::INFINITY;
+    let mut sweeps = 0;
+    let mut converged = false;
+    while sweeps < opts.max_sweeps {
+        sweeps += 1;
+        let mut new_tau = tau.clone();
+        let mut new_nu = nu.clone();
+        for i in 0..n {
+            let tc = 1.0 / m.sigma_diag[i] - tau[i];
+            let nc = m.mu[i] / m.sigma_diag[i] - nu[i];
+            if !(tc > 0.0) {
+                continue;
+            }
+            let vc = 1.0 / tc;
+            let mc = nc * vc;
+            let s = (1.0 + vc).sqrt();
+            let z = y[i] * mc / s;
+            let r = norm_pdf_over_cdf(z);
+            let mu_hat = mc + y[i] * vc * r / s;
+            let var_hat = vc - vc * vc * r * (z + r) / (1.0 + vc);
+            if !(var_hat > 0.0) || !mu_hat.is_finite() {
+                continue;
+            }
+            let t_new = (1.0 / var_hat - tc).max(0.0);
+            let n_new = mu_hat / var_hat - nc;
+            new_tau[i] = (1.0 - eta) * tau[i] + eta * t_new;
+            new_nu[i] = (1.0 - eta) * nu[i] + eta * n_new;
+        }
+        let change = (0..n)
+            .map(|i| ((new_tau[i] - tau[i]).abs() / (1.0 + tau[i].abs())).max((new_nu[i] - nu[i]).abs() / (1.0 + nu[i].abs())))
+            .fold(0.0f64, f64::max);
+        match marginals(k, y, &new_tau, &new_nu) {
+            Ok(mn) => {
+                tau = new_tau;
+                nu = new_nu;
+                m = mn;
+            }
+            Err(_) => {
+                // The joint step broke positivity: shrink it and retry from the same sites.
+                eta *= 0.5;
+                if eta < 1e-4 {
+                    break;
+                }
+                continue;
+            }
+        }
+        if change < opts.site_tol {
+            converged = true;
+            break;
+        }
+        if change > prev_change {
+            eta = (eta * 0.5).max(0.05);
+        }
+        prev_change = change;
+    }
+    let sqrt_tau: Vec<f64> = tau.iter().map(|t| t.max(0.0).sqrt()).collect();
+    let knu = mat_t_vec(k.as_ref(), &nu);
+    let mut c: Vec<f64> = (0..n).map(|i| sqrt_tau[i] * knu[i]).collect();
+    solve_lower(&m.l, &mut c);
+    solve_lower_t(&m.l, &mut c);
+    let b: Vec<f64> = (0..n).map(|i| nu[i] - sqrt_tau[i] * c[i]).collect();
+    Ok(EpPosterior { log_z: m.log_z, tau, nu, sqrt_tau, b, l: m.l, jitter: m.jitter, sweeps, converged })
+}
+
+/// ∂ log Z_EP/∂θ (Alg. 5.2) at converged sites.
+pub fn ep_gradient(kernel: &Kernel, x: &Inputs, post: &EpPosterior) -> Vec<f64> {
+    let n = x.n;
+    let sw = &post.sqrt_tau;
+    let mut r = inverse_from_chol(&post.l);
+    for j in 0..n {
+        for i in 0..n {
+            r[(i, j)] *= sw[i] * sw[j];
+        }
+    }
+    let con = kernel.contract(x, Some(r.as_ref()), &[&post.b]);
+    (0..kernel.theta.len()).map(|j| 0.5 * dot(&post.b, &con.products[j][0]) - 0.5 * con.trace[j]).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gp::kernel::{tests::random_inputs, KernelKind};
+    use crate::gp::laplace::{laplace_mode, NewtonOptions};
+    use crate::gp::likelihood::Likelihood;
+
+    #[test]
+    fn one_point_prior_variance_two_gives_log_half() {
+        let k = Mat::<f64>::from_fn(1, 1, |_, _| 2.0);
+        for y in [1.0, -1.0] {
+            let p = ep_fit(&k, &[y], None, EpOptions { site_tol: 1e-13, ..Default::default() }).unwrap();
+            assert!(p.converged);
+            assert!((p.log_z - 0.5f64.ln()).abs() < 1e-12, "{}", p.log_z);
+        }
+        // One point is exact for any prior mean-zero variance: Z = Φ(0) = ½; with a
+        // second, independent point of variance 1, Z = ½·½.
+        let k = Mat::<f64>::from_fn(2, 2, |i, j| if i == j { 1.0 + i as f64 } else { 0.0 });
+        let p = ep_fit(&k, &[1.0, -1.0], None, EpOptions { site_tol: 1e-13, ..Default::default() }).unwrap();
+        assert!((p.log_z - 0.25f64.ln()).abs() < 1e-12);
+    }
+
+    fn labels(x: &Inputs) -> Vec<f64> {
+        (0..x.n).map(|i| if (2.5 * x.row(i)[0]).cos() + 0.7 * x.row(i)[1] > 0.2 { 1.0 } else { -1.0 }).collect()
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let x = random_inputs(30, 2, 7);
+        let y = labels(&x);
+        let opts = EpOptions { site_tol: 1e-13, max_sweeps: 3000, damping: 0.8 };
+        let mut ard = Kernel::new(KernelKind::SeArd, 2, 0.8, 2.5, 0.0);
+        ard.theta[1] += 0.3;
+        for kern in [Kernel::new(KernelKind::SeIso, 2, 0.6, 3.0, 0.0), ard] {
+            let lz = |th: &[f64]| {
+                let kk = Kernel { kind: kern.kind, theta: th.to_vec() };
+                ep_fit(&kk.gram(&x), &y, None, opts).unwrap().log_z
+            };
+            let k = kern.gram(&x);
+            let p = ep_fit(&k, &y, None, opts).unwrap();
+            assert!(p.converged, "{} sweeps", p.sweeps);
+            let g = ep_gradient(&kern, &x, &p);
+            for j in 0..kern.theta.len() {
+                let h = 1e-5;
+                let mut tp = kern.theta.clone();
+                tp[j] += h;
+                let mut tm = kern.theta.clone();
+                tm[j] -= h;
+                let num = (lz(&tp) - lz(&tm)) / (2.0 * h);
+                assert!((g[j] - num).abs() < 1e-5 * num.abs().max(1e-2), "{:?} θ{j}: {} vs {num}", kern.kind, g[j]);
+            }
+        }
+    }
+
+    #[test]
+    fn ep_above_laplace_and_warm_start_agrees() {
+        let x = random_inputs(60, 2, 8);
+        let y = labels(&x);
+        let kern = Kernel::new(KernelKind::SeIso, 2, 0.5, 4.0, 0.0);
+        let k = kern.gram(&x);
+        let ep = ep_fit(&k, &y, None, EpOptions::default()).unwrap();
+        let la = laplace_mode(&k, &y, Likelihood::Probit, None, NewtonOptions::default()).unwrap();
+        assert!(ep.log_z > la.lml, "ep {} laplace {}", ep.log_z, la.lml);
+        let warm = ep_fit(&k, &y, Some((&ep.tau, &ep.nu)), EpOptions::default()).unwrap();
+        assert!(warm.sweeps <= 2);
+        assert!((warm.log_z - ep.log_z).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,363 @@
+//! Covariance functions and their derivatives with respect to
+//! log-hyperparameters.
+//!
+//! | kind           | k(x, x')                                        | θ (all natural logs)              |
+//! |----------------|-------------------------------------------------|-----------------------------------|
+//! | `se_iso`       | sf²·exp(−‖x − x'‖²/(2ℓ²))  (GPML eq. 2.31)      | [ln ℓ, ln sf²]                    |
+//! | `se_ard`       | v0·exp(−½ Σ_d α_d (x_d − x'_d)²)                | [ln v0, ln α_1, …, ln α_D]        |
+//! | `se_iso_noise` | `se_iso` + σn²·δ                                | [ln ℓ, ln sf², ln σn²]            |
+//! | `se_ard_noise` | `se_ard` + v1·δ  (seed 000 eq. 10)              | [ln v0, ln α_1, …, ln α_D, ln v1] |
+//!
+//! Optimising in log space keeps every hyperparameter positive and makes
+//! the gradient scale-free: ∂K/∂ln ℓ = K ⊙ r²/ℓ², ∂K/∂ln sf² = K,
+//! ∂K/∂ln α_d = −½ α_d (x_d − x'_d)² K, ∂K/∂ln v1 = v1·I.
+//!
+//! The gradients of all marginal likelihoods here (GPML eqs. 5.9, 5.23–5.25,
+//! Alg. 5.2) need only two contractions of each ∂K/∂θ_j with data computed
+//! once per evaluation: a trace tr(M ∂K_j) with a symmetric matrix M, and
+//! products ∂K_j v. [`Kernel::contract`] forms both in one parallel pass over
+//! the columns without storing any ∂K_j, so memory stays at O(n²) for
+//! any number of hyperparameters.
+
+use faer::{Mat, MatRef};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum KernelKind {
+    SeIso,
+    SeArd,
+    SeIsoNoise,
+    SeArdNoise,
+}
+
+impl KernelKind {
+    pub fn is_ard(self) -> bool {
+        matches!(self, KernelKind::SeArd | KernelKind::SeArdNoise)
+    }
+    pub fn has_noise(self) -> bool {
+        matches!(self, KernelKind::SeIsoNoise | KernelKind::SeArdNoise)
+    }
+    /// Number of hyperparameters for inputs of dimension `d`.
+    pub fn n_params(self, d: usize) -> usize {
+        let se = if self.is_ard() { 1 + d } else { 2 };
+        se + usize::from(self.has_noise())
+    }
+}
+
+/// Training or test inputs: `n` points of dimension `d`, row-major.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Inputs {
+    pub n: usize,
+    pub d: usize,
+    pub data: Vec<f64>,
+}
+
+impl Inputs {
+    pub fn from_rows(rows: &[Vec<f64>]) -> Self {
+        let d = rows.first().map(|r| r.len()).unwrap_or(0);
+        let mut data = Vec::with_capacity(rows.len() * d);
+        for r in rows {
+            data.extend_from_slice(r);
+        }
+        Inputs { n: rows.len(), d, data }
+    }
+    pub fn row(&self, i: usize) -> &[f64] {
+        &self.data[i * self.d..(i + 1) * self.d]
+    }
+}
+
+/// A covariance function with its log-hyperparameters θ (layout in the module table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Kernel {
+    pub kind: KernelKind,
+    pub theta: Vec<f64>,
+}
+
+/// Result of [`Kernel::contract`], per hyperparameter j.
+#[derive(Debug, Clone)]
+pub struct Contraction {
+    /// tr(M ∂K_j).
+    pub trace: Vec<f64>,
+    /// `products[j][v]` = ∂K_j · vecs[v].
+    pub products: Vec<Vec<Vec<f64>>>,
+}
+
+impl Kernel {
+    /// A kernel from natural-scale values: length scale ℓ (ARD: every α_d = 1/ℓ²),
+    /// signal variance sf², and noise variance (ignored without a noise term).
+    pub fn new(kind: KernelKind, d: usize, length_scale: f64, signal_variance: f64, noise_variance: f64) -> Self {
+        let mut theta = Vec::with_capacity(kind.n_params(d));
+        if kind.is_ard() {
+            theta.push(signal_variance.ln());
+            theta.extend(std::iter::repeat_n(-2.0 * length_scale.ln(), d));
+        } else {
+            theta.push(length_scale.ln());
+            theta.push(signal_variance.ln());
+        }
+        if kind.has_noise() {
+            theta.push(noise_variance.ln());
+        }
+        Kernel { kind, theta }
+    }
+
+    /// Hyperparameter names in θ order (for reports).
+    pub fn param_names(&self, features: &[String]) -> Vec<String> {
+        let mut v = Vec::new();
+        if self.kind.is_ard() {
+            v.push("signal_variance".to_string());
+            for f in features {
+                v.push(format!("alpha_{f}"));
+            }
+        } else {
+            v.push("length_scale".to_string());
+            v.push("signal_variance".to_string());
+        }
+        if self.kind.has_noise() {
+            v.push("noise_variance".to_string());
+        }
+        v
+    }
+
+    /// Natural-scale values in θ order (ℓ, sf², α_d, noise variance).
+    pub fn natural(&self) -> Vec<f64> {
+        self.theta.iter().map(|t| t.exp()).collect()
+    }
+
+    pub fn signal_variance(&self) -> f64 {
+        if self.kind.is_ard() { self.theta[0].exp() } else { self.theta[1].exp() }
+    }
+
+    /// ℓ for `se_iso*`; for ARD the geometric-mean length scale (Π α_d)^(−1/(2D)).
+    pub fn length_scale(&self) -> f64 {
+        if self.kind.is_ard() {
+            let d = self.alpha_count();
+            let s: f64 = self.theta[1..1 + d].iter().sum();
+            (-0.5 * s / d.max(1) as f64).exp()
+        } else {
+            self.theta[0].exp()
+        }
+    }
+
+    pub fn noise_variance(&self) -> f64 {
+        if self.kind.has_noise() { self.theta[self.theta.len() - 1].exp() } else { 0.0 }
+    }
+
+    fn alpha_count(&self) -> usize {
+        self.theta.len() - 1 - usize::from(self.kind.has_noise())
+    }
+
+    /// Per-dimension factors s_d with k = sf²·exp(−½ Σ (s_d (x_d − x'_d))²).
+    fn scales(&self, d: usize) -> Vec<f64> {
+        if self.kind.is_ard() {
+            self.theta[1..1 + d].iter().map(|la| (0.5 * la).exp()).collect()
+        } else {
+            vec![(-self.theta[0]).exp(); d]
+        }
+    }
+
+    /// Inputs multiplied by the per-dimension factors (row-major, same layout).
+    fn scaled(&self, x: &Inputs) -> Vec<f64> {
+        let s = self.scales(x.d);
+        x.data.chunks(x.d.max(1)).flat_map(|r| r.iter().zip(&s).map(|(a, b)| a * b)).collect()
+    }
+
+    /// The Gram matrix K(X, X), noise on the diagonal included, built column by
+    /// column in parallel (each entry is computed independently, so the result
+    /// does not depend on the thread count).
+    pub fn gram(&self, x: &Inputs) -> Mat<f64> {
+        let n = x.n;
+        let d = x.d;
+        let xs = self.scaled(x);
+        let sf2 = self.signal_variance();
+        let noise = self.noise_variance();
+        let mut k = Mat::<f64>::zeros(n, n);
+        k.par_col_iter_mut().enumerate().for_each(|(j, col)| {
+            let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
+            let xj = &xs[j * d..(j + 1) * d];
+            for (i, out) in col.iter_mut().enumerate() {
+                let xi = &xs[i * d..(i + 1) * d];
+                let r2: f64 = xi.iter().zip(xj).map(|(a, b)| (a - b) * (a - b)).sum();
+                *out = sf2 * (-0.5 * r2).exp();
+            }
+            col[j] += noise;
+        });
+        k
+    }
+
+    /// k(X, x*) for one test point (noise excluded: latent covariance).
+    pub fn cross(&self, x: &Inputs, xstar: &[f64]) -> Vec<f64> {
+        let s = self.scales(x.d);
+        let sf2 = self.signal_variance();
+        let zs: Vec<f64> = xstar.iter().zip(&s).map(|(a, b)| a * b).collect();
+        (0..x.n)
+            .map(|i| {
+                let r2: f64 = x.row(i).iter().zip(&s).zip(&zs).map(|((a, sd), z)| (a * sd - z) * (a * sd - z)).sum();
+                sf2 * (-0.5 * r2).exp()
+            })
+            .collect()
+    }
+
+    /// k(x*, x*) of the latent function (noise excluded).
+    pub fn prior_variance(&self) -> f64 {
+        self.signal_variance()
+    }
+
+    /// For every hyperparameter j, tr(M ∂K_j) (M symmetric; only its lower
+    /// triangle is read, so M may share storage with a Cholesky factor's
+    /// complement) and ∂K_j·v for each v in `vecs`. One parallel pass over
+    /// columns; per-column results are summed in column order (deterministic).
+    pub fn contract(&self, x: &Inputs, m: Option<MatRef<'_, f64>>, vecs: &[&[f64]]) -> Contraction {
+        let n = x.n;
+        let d = x.d;
+        let p = self.theta.len();
+        let nv = vecs.len();
+        let xs = self.scaled(x);
+        let sf2 = self.signal_variance();
+        let noise = self.noise_variance();
+        let ard = self.kind.is_ard();
+        let has_noise = self.kind.has_noise();
+        // Per column k: [trace_j for j in 0..p] then [(∂K_j v)_k for j, v].
+        let per_col: Vec<Vec<f64>> = (0..n)
+            .into_par_iter()
+            .map(|k| {
+                let mut out = vec![0.0; p + p * nv];
+                let xk = &xs[k * d..(k + 1) * d];
+                let mcol = m.map(|m| m.col(k).try_as_col_major().expect("m must be column-major").as_slice());
+                let mut dk = vec![0.0; p];
+                for i in 0..n {
+                    let xi = &xs[i * d..(i + 1) * d];
+                    let mut r2 = 0.0;
+                    for (a, b) in xi.iter().zip(xk) {
+                        r2 += (a - b) * (a - b);
+                    }
+                    let kse = sf2 * (-0.5 * r2).exp();
+                    if ard {
+                        dk[0] = kse;
+                        for (t, (a, b)) in xi.iter().zip(xk).enumerate() {
+                            dk[1 + t] = -0.5 * (a - b) * (a - b) * kse;
+                        }
+                    } else {
+                        dk[0] = kse * r2;
+                        dk[1] = kse;
+                    }
+                    if has_noise {
+                        dk[p - 1] = if i == k { noise } else { 0.0 };
+                    }
+                    if let Some(mc) = mcol {
+                        if i >= k {
+                            let w = if i == k { 1.0 } else { 2.0 } * mc[i];
+                            for j in 0..p {
+                                out[j] += w * dk[j];
+                            }
+                        }
+                    }
+                    for (v, vec) in vecs.iter().enumerate() {
+                        let vi = vec[i];
+                        for j in 0..p {
+                            out[p + j * nv + v] += dk[j] * vi;
+                        }
+                    }
+                }
+                out
+            })
+            .collect();
+        let mut trace = vec![0.0; p];
+        let mut products = vec![vec![vec![0.0; n]; nv]; p];
+        for (k, col) in per_col.iter().enumerate() {
+            for j in 0..p {
+                trace[j] += col[j];
+                for v in 0..nv {
+                    products[j][v][k] = col[p + j * nv + v];
+                }
+            }
+        }
+        Contraction { trace, products }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    pub(crate) fn random_inputs(n: usize, d: usize, seed: u64) -> Inputs {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        Inputs { n, d, data: (0..n * d).map(|_| rng.random::<f64>() * 2.0 - 1.0).collect() }
+    }
+
+    fn kinds(d: usize) -> Vec<Kernel> {
+        let mut ard = Kernel::new(KernelKind::SeArdNoise, d, 0.8, 1.3, 0.05);
+        for (t, v) in ard.theta[1..1 + d].iter_mut().enumerate() {
+            *v += 0.3 * t as f64 - 0.2;
+        }
+        vec![
+            Kernel::new(KernelKind::SeIso, d, 0.7, 1.5, 0.0),
+            Kernel::new(KernelKind::SeIsoNoise, d, 0.7, 1.5, 0.1),
+            Kernel::new(KernelKind::SeArd, d, 0.9, 0.6, 0.0),
+            ard,
+        ]
+    }
+
+    #[test]
+    fn gram_is_symmetric_with_signal_plus_noise_diagonal() {
+        let x = random_inputs(7, 3, 1);
+        for k in kinds(3) {
+            let g = k.gram(&x);
+            for i in 0..7 {
+                assert!((g[(i, i)] - k.signal_variance() - k.noise_variance()).abs() < 1e-15);
+                for j in 0..7 {
+                    assert_eq!(g[(i, j)], g[(j, i)]);
+                }
+            }
+            let c = k.cross(&x, x.row(2));
+            for i in 0..7 {
+                let want = g[(i, 2)] - if i == 2 { k.noise_variance() } else { 0.0 };
+                assert!((c[i] - want).abs() < 1e-14);
+            }
+        }
+    }
+
+    #[test]
+    fn iso_matches_formula() {
+        let x = Inputs { n: 2, d: 1, data: vec![0.0, 1.0] };
+        let k = Kernel::new(KernelKind::SeIso, 1, 2.0, 3.0, 0.0);
+        let g = k.gram(&x);
+        assert!((g[(0, 1)] - 3.0 * (-1.0f64 / 8.0).exp()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn contraction_matches_finite_difference_of_gram() {
+        let n = 9;
+        let x = random_inputs(n, 3, 2);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let m = Mat::<f64>::from_fn(n, n, |_, _| rng.random::<f64>() - 0.5);
+        let m = Mat::<f64>::from_fn(n, n, |i, j| m[(i, j)] + m[(j, i)]);
+        let v: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        for k in kinds(3) {
+            let c = k.contract(&x, Some(m.as_ref()), &[&v]);
+            for j in 0..k.theta.len() {
+                let h = 1e-6;
+                let mut kp = k.clone();
+                kp.theta[j] += h;
+                let mut km = k.clone();
+                km.theta[j] -= h;
+                let (gp, gm) = (kp.gram(&x), km.gram(&x));
+                let mut tr = 0.0;
+                let mut prod = vec![0.0; n];
+                for a in 0..n {
+                    for b in 0..n {
+                        let dk = (gp[(a, b)] - gm[(a, b)]) / (2.0 * h);
+                        tr += m[(a, b)] * dk;
+                        prod[a] += dk * v[b];
+                    }
+                }
+                assert!((c.trace[j] - tr).abs() < 1e-7 * tr.abs().max(1.0), "{:?} θ{j}: {} vs {tr}", k.kind, c.trace[j]);
+                for a in 0..n {
+                    assert!((c.products[j][0][a] - prod[a]).abs() < 1e-7, "{:?} θ{j} row {a}", k.kind);
+                }
+            }
+        }
+    }
+}

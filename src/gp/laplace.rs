@@ -1,0 +1,246 @@
+//! Laplace approximation for binary GP classification (GPML Alg. 3.1 mode
+//! finding, Alg. 3.2 prediction, Alg. 5.1 marginal-likelihood gradient).
+//!
+//! Mode: Newton from f = K a₀ (a warm start from the previous hyperparameters,
+//! kept only if it beats f = 0, as the GPML toolbox does), with W = −∇∇ log p,
+//! B = I + W½KW½, L = chol(B), b = Wf + ∇ log p, a = b − W½Lᵀ\(L\(W½Kb)),
+//! f = Ka. The step on a is halved while Ψ = −½aᵀf + Σ log p(y_i|f_i)
+//! decreases (a simple line search in the spirit of GPML v4). Stop when Ψ
+//! changes by less than 1e-10 (scikit-learn's tolerance), at most 100 steps.
+//!
+//! Approximate log marginal likelihood (GPML eq. 3.32):
+//! log q(y|X) = −½aᵀf + Σ log p(y|f) − Σ ln L_ii, all at the mode.
+//!
+//! Gradient (Alg. 5.1): R = W½Lᵀ\(L\W½), C = L\(W½K),
+//! s2 = +½ diag(K − CᵀC) ∇³ log p (this sign is the one that matches finite
+//! differences with W = −∇∇ log p, see the tests), and per hyperparameter
+//! s1 = ½aᵀ∂K a − ½tr(R ∂K), b = ∂K ∇log p, s3 = b − KRb,
+//! ∂ log q/∂θ_j = s1 + s2ᵀs3.
+
+use faer::Mat;
+
+use super::kernel::{Inputs, Kernel};
+use super::likelihood::Likelihood;
+use super::linalg::{chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_mat, solve_lower_t};
+use super::GpError;
+
+/// Mode-finding controls.
+#[derive(Debug, Clone, Copy)]
+pub struct NewtonOptions {
+    pub tol: f64,
+    pub max_iter: usize,
+}
+
+impl Default for NewtonOptions {
+    fn default() -> Self {
+        NewtonOptions { tol: 1e-10, max_iter: 100 }
+    }
+}
+
+/// The Laplace posterior at the mode.
+#[derive(Debug, Clone)]
+pub struct LaplacePosterior {
+    pub lml: f64,
+    pub f: Vec<f64>,
+    pub a: Vec<f64>,
+    /// ∇ log p(y|f) at the mode: the predictive mean weights (Alg. 3.2: f̄* = k*ᵀ∇log p).
+    pub dlogp: Vec<f64>,
+    pub d3logp: Vec<f64>,
+    pub sqrt_w: Vec<f64>,
+    /// chol(B), B = I + W½KW½ (+ jitter).
+    pub l: Mat<f64>,
+    pub jitter: f64,
+    pub newton_iterations: usize,
+}
+
+fn psi(a: &[f64], f: &[f64], y: &[f64], lik: Likelihood) -> f64 {
+    -0.5 * dot(a, f) + y.iter().zip(f).map(|(y, f)| lik.derivs(*y, *f).logp).sum::<f64>()
+}
+
+/// B = I + W½ K W½ factored in place; returns (L, jitter).
+fn factor_b(k: &Mat<f64>, sqrt_w: &[f64]) -> Result<(Mat<f64>, f64), GpError> {
+    let n = k.nrows();
+    let mut b = Mat::<f64>::from_fn(n, n, |i, j| sqrt_w[i] * k[(i, j)] * sqrt_w[j]);
+    for i in 0..n {
+        b[(i, i)] += 1.0;
+    }
+    let jitter = chol_in_place(&mut b, "laplace B = I + W½KW½")?;
+    Ok((b, jitter))
+}
+
+/// Finds the posterior mode (Alg. 3.1) for the Gram matrix `k` (full storage).
+pub fn laplace_mode(k: &Mat<f64>, y: &[f64], lik: Likelihood, warm_a: Option<&[f64]>, opts: NewtonOptions) -> Result<LaplacePosterior, GpError> {
+    let n = y.len();
+    let zero = vec![0.0; n];
+    let mut a = zero.clone();
+    let mut f = zero.clone();
+    let mut obj = psi(&a, &f, y, lik);
+    if let Some(w) = warm_a {
+        let fw = mat_t_vec(k.as_ref(), w);
+        let pw = psi(w, &fw, y, lik);
+        if pw > obj {
+            a = w.to_vec();
+            f = fw;
+            obj = pw;
+        }
+    }
+    let mut iters = 0;
+    loop {
+        let d: Vec<_> = y.iter().zip(&f).map(|(y, f)| lik.derivs(*y, *f)).collect();
+        let sqrt_w: Vec<f64> = d.iter().map(|d| (-d.d2).max(0.0).sqrt()).collect();
+        if iters >= opts.max_iter {
+            break;
+        }
+        let (l, _) = factor_b(k, &sqrt_w)?;
+        let b: Vec<f64> = (0..n).map(|i| sqrt_w[i] * sqrt_w[i] * f[i] + d[i].d1).collect();
+        let kb = mat_t_vec(k.as_ref(), &b);
+        let mut c: Vec<f64> = (0..n).map(|i| sqrt_w[i] * kb[i]).collect();
+        solve_lower(&l, &mut c);
+        solve_lower_t(&l, &mut c);
+        let a_new: Vec<f64> = (0..n).map(|i| b[i] - sqrt_w[i] * c[i]).collect();
+        let da: Vec<f64> = (0..n).map(|i| a_new[i] - a[i]).collect();
+        let kda = mat_t_vec(k.as_ref(), &da);
+        // Line search on the step: halve while Ψ does not increase.
+        let mut t = 1.0;
+        let mut accepted = None;
+        for _ in 0..30 {
+            let at: Vec<f64> = (0..n).map(|i| a[i] + t * da[i]).collect();
+            let ft: Vec<f64> = (0..n).map(|i| f[i] + t * kda[i]).collect();
+            let pt = psi(&at, &ft, y, lik);
+            if pt.is_finite() && pt >= obj {
+                accepted = Some((at, ft, pt));
+                break;
+            }
+            t *= 0.5;
+        }
+        iters += 1;
+        let Some((at, ft, pt)) = accepted else { break };
+        let change = pt - obj;
+        a = at;
+        f = ft;
+        obj = pt;
+        if change < opts.tol {
+            break;
+        }
+    }
+    let d: Vec<_> = y.iter().zip(&f).map(|(y, f)| lik.derivs(*y, *f)).collect();
+    let sqrt_w: Vec<f64> = d.iter().map(|d| (-d.d2).max(0.0).sqrt()).collect();
+    let (l, jitter) = factor_b(k, &sqrt_w)?;
+    let lml = obj - half_log_det(&l);
+    if !lml.is_finite() {
+        return Err(GpError::NonFinite { what: "laplace log marginal likelihood".into() });
+    }
+    Ok(LaplacePosterior {
+        lml,
+        f,
+        a,
+        dlogp: d.iter().map(|d| d.d1).collect(),
+        d3logp: d.iter().map(|d| d.d3).collect(),
+        sqrt_w,
+        l,
+        jitter,
+        newton_iterations: iters,
+    })
+}
+
+/// ∂ log q(y|X, θ)/∂θ at the mode (Alg. 5.1).
+pub fn laplace_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &LaplacePosterior) -> Vec<f64> {
+    let n = x.n;
+    let sw = &post.sqrt_w;
+    // R = W½ B⁻¹ W½.
+    let mut r = inverse_from_chol(&post.l);
+    for j in 0..n {
+        for i in 0..n {
+            r[(i, j)] *= sw[i] * sw[j];
+        }
+    }
+    // C = L \ (W½ K); diag(CᵀC) = squared column norms.
+    let mut c = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)]);
+    solve_lower_mat(&post.l, &mut c);
+    let s2: Vec<f64> = (0..n)
+        .map(|j| {
+            let col = c.col_as_slice(j);
+            0.5 * (k[(j, j)] - dot(col, col)) * post.d3logp[j]
+        })
+        .collect();
+    drop(c);
+    let con = kernel.contract(x, Some(r.as_ref()), &[&post.a, &post.dlogp]);
+    (0..kernel.theta.len())
+        .map(|j| {
+            let s1 = 0.5 * dot(&post.a, &con.products[j][0]) - 0.5 * con.trace[j];
+            let b = &con.products[j][1];
+            let rb = mat_t_vec(r.as_ref(), b);
+            let krb = mat_t_vec(k.as_ref(), &rb);
+            let s3: Vec<f64> = (0..n).map(|i| b[i] - krb[i]).collect();
+            s1 + dot(&s2, &s3)
+        })
+        .collect()
+}
+
+/// Latent predictive mean and variance at one point (Alg. 3.2):
+/// f̄* = k*ᵀ∇log p, V = k** − vᵀv, v = L\(W½k*).
+pub fn laplace_predict_latent(ks: &[f64], kss: f64, beta: &[f64], sqrt_w: &[f64], l: &Mat<f64>) -> (f64, f64) {
+    let mean = dot(ks, beta);
+    let mut v: Vec<f64> = ks.iter().zip(sqrt_w).map(|(k, s)| k * s).collect();
+    solve_lower(l, &mut v);
+    (mean, (kss - dot(&v, &v)).max(0.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gp::kernel::{tests::random_inputs, KernelKind};
+
+    fn labels(x: &Inputs) -> Vec<f64> {
+        (0..x.n).map(|i| if (2.0 * x.row(i)[0]).sin() + 0.5 * x.row(i)[1] > 0.1 { 1.0 } else { -1.0 }).collect()
+    }
+
+    #[test]
+    fn mode_is_a_stationary_point() {
+        let x = random_inputs(30, 2, 1);
+        let y = labels(&x);
+        let kern = Kernel::new(KernelKind::SeIso, 2, 0.8, 2.0, 0.0);
+        let k = kern.gram(&x);
+        for lik in [Likelihood::Logit, Likelihood::Probit] {
+            let p = laplace_mode(&k, &y, lik, None, NewtonOptions::default()).unwrap();
+            // At the mode f = K ∇log p.
+            let kd = mat_t_vec(k.as_ref(), &p.dlogp);
+            for i in 0..30 {
+                assert!((kd[i] - p.f[i]).abs() < 1e-7, "{lik:?}");
+            }
+            // A warm start from the mode converges at once to the same value.
+            let q = laplace_mode(&k, &y, lik, Some(&p.a), NewtonOptions::default()).unwrap();
+            assert!((q.lml - p.lml).abs() < 1e-9, "{} vs {}", q.lml, p.lml);
+            assert!(q.newton_iterations <= 2);
+        }
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let x = random_inputs(35, 3, 4);
+        let y = labels(&x);
+        let mut ard = Kernel::new(KernelKind::SeArd, 3, 0.9, 3.0, 0.0);
+        ard.theta[3] -= 0.5;
+        let opts = NewtonOptions { tol: 1e-14, max_iter: 200 };
+        for lik in [Likelihood::Logit, Likelihood::Probit] {
+            for kern in [Kernel::new(KernelKind::SeIso, 3, 0.7, 4.0, 0.0), ard.clone()] {
+                let lml = |th: &[f64]| {
+                    let kk = Kernel { kind: kern.kind, theta: th.to_vec() };
+                    laplace_mode(&kk.gram(&x), &y, lik, None, opts).unwrap().lml
+                };
+                let k = kern.gram(&x);
+                let p = laplace_mode(&k, &y, lik, None, opts).unwrap();
+                let g = laplace_gradient(&kern, &x, &k, &p);
+                for j in 0..kern.theta.len() {
+                    let h = 1e-5;
+                    let mut tp = kern.theta.clone();
+                    tp[j] += h;
+                    let mut tm = kern.theta.clone();
+                    tm[j] -= h;
+                    let num = (lml(&tp) - lml(&tm)) / (2.0 * h);
+                    assert!((g[j] - num).abs() < 1e-5 * num.abs().max(1e-2), "{lik:?} {:?} θ{j}: {} vs {num}", kern.kind, g[j]);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,238 @@
+//! Dense linear algebra on faer: a Cholesky factorisation that retries with
+//! growing jitter and reports what it added, triangular solves, and
+//! matrix–vector products whose summation order is fixed (parallel over
+//! output entries, never over a reduction), so results do not depend on the
+//! number of threads.
+//!
+//! Convention: [`chol_in_place`] overwrites the matrix with L (strict upper
+//! triangle zeroed); it keeps a packed copy of the lower triangle so that a
+//! failed attempt can be retried with more jitter.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+use faer::{Mat, MatRef, Par};
+use rayon::prelude::*;
+
+use super::GpError;
+
+/// Parallelism for faer's blocked routines: the current rayon pool.
+pub fn par() -> Par {
+    Par::rayon(0)
+}
+
+/// Jitter steps tried, relative to the mean diagonal: 0, then 1e-10 … 1e-2.
+const JITTER: [f64; 10] = [0.0, 1e-10, 1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2];
+
+/// Factors the symmetric positive definite `a` (full storage; only the lower
+/// triangle is read) as L Lᵀ in place, retrying with growing jitter.
+/// On success the lower triangle holds L and the strict upper one is zero.
+///
+/// The lower triangle is saved (n²/2 values) before the first attempt, since
+/// a failed attempt leaves it overwritten.
+///
+/// # Errors
+/// [`GpError::NotPositiveDefinite`] when even the largest jitter fails.
+/// On success returns the jitter added to the diagonal (absolute).
+pub fn chol_in_place(a: &mut Mat<f64>, what: &'static str) -> Result<f64, GpError> {
+    let n = a.nrows();
+    let scale = if n == 0 { 1.0 } else { (0..n).map(|i| a[(i, i)]).sum::<f64>() / n as f64 };
+    if !scale.is_finite() {
+        return Err(GpError::NonFinite { what: format!("{what}: matrix diagonal") });
+    }
+    let p = par();
+    let mut mem = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(n, p, Default::default()));
+    let mut saved: Option<Vec<f64>> = None;
+    for (attempt, rel) in JITTER.iter().enumerate() {
+        let jitter = rel * scale.abs().max(f64::MIN_POSITIVE);
+        if attempt == 0 {
+            saved = Some((0..n).flat_map(|j| a.col_as_slice(j)[j..].to_vec()).collect());
+        } else if let Some(sv) = &saved {
+            let mut off = 0;
+            for j in 0..n {
+                let len = n - j;
+                a.col_as_slice_mut(j)[j..].copy_from_slice(&sv[off..off + len]);
+                a[(j, j)] += jitter;
+                off += len;
+            }
+        }
+        let stack = MemStack::new(&mut mem);
+        if llt::factor::cholesky_in_place(a.as_mut(), Default::default(), p, stack, Default::default()).is_ok()
+            && (0..n).all(|i| a[(i, i)].is_finite() && a[(i, i)] > 0.0)
+        {
+            for j in 1..n {
+                a.col_as_slice_mut(j)[..j].fill(0.0);
+            }
+            return Ok(jitter);
+        }
+    }
+    Err(GpError::NotPositiveDefinite { what, jitter: JITTER[JITTER.len() - 1] * scale })
+}
+
+/// Σ ln L_ii (half the log-determinant).
+pub fn half_log_det(l: &Mat<f64>) -> f64 {
+    (0..l.nrows()).map(|i| l[(i, i)].ln()).sum()
+}
+
+/// Solves L x = b in place (L lower, column-major: axpy with contiguous columns).
+pub fn solve_lower(l: &Mat<f64>, b: &mut [f64]) {
+    let n = l.nrows();
+    for j in 0..n {
+        let col = l.col_as_slice(j);
+        b[j] /= col[j];
+        let xj = b[j];
+        for i in j + 1..n {
+            b[i] -= col[i] * xj;
+        }
+    }
+}
+
+/// Solves Lᵀ x = b in place (dots with contiguous columns).
+pub fn solve_lower_t(l: &Mat<f64>, b: &mut [f64]) {
+    let n = l.nrows();
+    for j in (0..n).rev() {
+        let col = l.col_as_slice(j);
+        let mut s = b[j];
+        for i in j + 1..n {
+            s -= col[i] * b[i];
+        }
+        b[j] = s / col[j];
+    }
+}
+
+/// L \ B for a matrix right-hand side, in place (faer's blocked TRSM).
+pub fn solve_lower_mat(l: &Mat<f64>, b: &mut Mat<f64>) {
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(l.as_ref(), b.as_mut(), par());
+}
+
+/// The lower triangle of (L Lᵀ)⁻¹ (faer: triangular inverse, then Lᵀ⁻¹ L⁻¹),
+/// mirrored into the upper triangle.
+pub fn inverse_from_chol(l: &Mat<f64>) -> Mat<f64> {
+    let n = l.nrows();
+    let p = par();
+    let mut out = Mat::<f64>::zeros(n, n);
+    let mut mem = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, p));
+    llt::inverse::inverse(out.as_mut(), l.as_ref(), p, MemStack::new(&mut mem));
+    symmetrize_from_lower(&mut out);
+    out
+}
+
+/// Copies the strict lower triangle onto the upper one.
+pub fn symmetrize_from_lower(a: &mut Mat<f64>) {
+    let n = a.nrows();
+    for j in 0..n {
+        for i in j + 1..n {
+            a[(j, i)] = a[(i, j)];
+        }
+    }
+}
+
+/// y = Aᵀ x, i.e. y_j = (column j)·x; parallel over j. For symmetric A this is A x.
+pub fn mat_t_vec(a: MatRef<'_, f64>, x: &[f64]) -> Vec<f64> {
+    (0..a.ncols())
+        .into_par_iter()
+        .map(|j| {
+            let c = a.col(j).try_as_col_major().expect("column-major matrix").as_slice();
+            c.iter().zip(x).map(|(a, b)| a * b).sum()
+        })
+        .collect()
+}
+
+/// y = A x with rows in parallel blocks, each summing over columns in order.
+pub fn mat_vec(a: MatRef<'_, f64>, x: &[f64]) -> Vec<f64> {
+    const BLOCK: usize = 256;
+    let m = a.nrows();
+    let blocks: Vec<Vec<f64>> = (0..m.div_ceil(BLOCK))
+        .into_par_iter()
+        .map(|b| {
+            let r0 = b * BLOCK;
+            let r1 = (r0 + BLOCK).min(m);
+            let mut y = vec![0.0; r1 - r0];
+            for (k, xk) in x.iter().enumerate() {
+                let c = &a.col(k).try_as_col_major().expect("column-major matrix").as_slice()[r0..r1];
+                for (yi, ci) in y.iter_mut().zip(c) {
+                    *yi += ci * xk;
+                }
+            }
+            y
+        })
+        .collect();
+    blocks.concat()
+}
+
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    pub(crate) fn random_spd(n: usize, seed: u64) -> Mat<f64> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let g = Mat::<f64>::from_fn(n, n, |_, _| rng.random::<f64>() - 0.5);
+        let mut a = &g * g.transpose();
+        for i in 0..n {
+            a[(i, i)] += 0.1;
+        }
+        a
+    }
+
+    #[test]
+    fn cholesky_solves_and_inverse() {
+        for (n, seed) in [(1, 1), (5, 2), (40, 3), (130, 4)] {
+            let a = random_spd(n, seed);
+            let mut l = a.clone();
+            let jitter = chol_in_place(&mut l, "test").unwrap();
+            assert_eq!(jitter, 0.0);
+            let b: Vec<f64> = (0..n).map(|i| (i as f64).cos()).collect();
+            let mut x = b.clone();
+            solve_lower(&l, &mut x);
+            solve_lower_t(&l, &mut x);
+            let ax = mat_vec(a.as_ref(), &x);
+            let tol = 1e-10 * n as f64;
+            for i in 0..n {
+                assert!((ax[i] - b[i]).abs() < tol, "n={n}");
+            }
+            let inv = inverse_from_chol(&l);
+            let prod = &inv * &a;
+            for i in 0..n {
+                for j in 0..n {
+                    let want = if i == j { 1.0 } else { 0.0 };
+                    assert!((prod[(i, j)] - want).abs() < 1e-8 * n as f64);
+                }
+            }
+            let (y1, y2) = (mat_vec(a.as_ref(), &b), mat_t_vec(a.as_ref(), &b));
+            for i in 0..n {
+                assert!((y1[i] - y2[i]).abs() < 1e-12 * n as f64, "symmetric A: A x = Aᵀ x");
+            }
+        }
+    }
+
+    #[test]
+    fn singular_matrix_gets_reported_jitter() {
+        // Rank one: x xᵀ.
+        let n = 6;
+        let a = Mat::<f64>::from_fn(n, n, |i, j| (i + 1) as f64 * (j + 1) as f64);
+        let mut l = a.clone();
+        let jitter = chol_in_place(&mut l, "rank one").unwrap();
+        assert!(jitter > 0.0);
+        // L Lᵀ reproduces A + jitter I.
+        let mut lo = l.clone();
+        for j in 0..n {
+            for i in 0..j {
+                lo[(i, j)] = 0.0;
+            }
+        }
+        let r = &lo * lo.transpose();
+        for i in 0..n {
+            for j in 0..n {
+                let want = a[(i, j)] + if i == j { jitter } else { 0.0 };
+                assert!((r[(i, j)] - want).abs() < 1e-9 * 100.0, "({i}, {j}): {} vs {want}, jitter {jitter}", r[(i, j)]);
+            }
+        }
+        // Not positive definite at all: an error, not a panic.
+        let mut neg = Mat::<f64>::from_fn(3, 3, |i, j| if i == j { -1.0 } else { 0.0 });
+        assert!(matches!(chol_in_place(&mut neg, "negative"), Err(GpError::NotPositiveDefinite { .. })));
+    }
+}
