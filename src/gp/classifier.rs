@@ -169,6 +169,11 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         (cfg.kernel.clone(), FitReport { evaluations: 1, iterations: 0, stop: StopReason::Fixed, best_start: 0 }, Warm::None)
     } else {
         let (lo, hi) = cfg.bounds.for_kernel(&cfg.kernel, x.d);
+        // During the search EP sites are converged to 1e-6 (enough for the
+        // gradient the optimiser needs); the final evaluation uses `cfg.ep`.
+        let mut search_cfg = cfg.clone();
+        search_cfg.ep.site_tol = cfg.ep.site_tol.max(1e-6);
+        let search_cfg = search_cfg;
         let mut best: Option<(f64, Vec<f64>, usize, StopReason, Warm)> = None;
         let (mut evaluations, mut iterations) = (0, 0);
         for (r, start) in restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed).into_iter().enumerate() {
@@ -177,7 +182,7 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
             let obj = |theta: &[f64]| -> (f64, Vec<f64>) {
                 let k = Kernel { kind: cfg.kernel.kind, theta: theta.to_vec() };
                 let w = warm.borrow().clone();
-                match evaluate(cfg, x, y, &k, &w, true) {
+                match evaluate(&search_cfg, x, y, &k, &w, true) {
                     Ok(e) => {
                         *inner_cell.borrow_mut() += e.inner;
                         *warm.borrow_mut() = e.warm;
@@ -232,6 +237,15 @@ pub struct GpcModel {
     /// Jitter added to B's diagonal at the fit.
     pub jitter: f64,
     pub lml: f64,
+    /// Marginal-likelihood evaluations of the hyperparameter search.
+    #[serde(default)]
+    pub evaluations: usize,
+    /// Why the search stopped (`gradient`, `function_change`, …, `fixed`).
+    #[serde(default)]
+    pub stop: String,
+    /// Newton iterations or EP sweeps, summed over all evaluations.
+    #[serde(default)]
+    pub inner_iterations: usize,
     #[serde(skip)]
     l: Option<Mat<f64>>,
 }
@@ -250,6 +264,9 @@ impl GpcModel {
             sqrt_w: fit.sqrt_w.clone(),
             jitter: fit.jitter,
             lml: fit.lml,
+            evaluations: fit.report.evaluations,
+            stop: fit.report.stop.as_str().to_string(),
+            inner_iterations: fit.inner_iterations,
             l: Some(fit.l.clone()),
         }
     }

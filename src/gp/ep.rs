@@ -4,9 +4,10 @@
 //! **Schedule.** GPML's Alg. 3.5 updates one site at a time with a rank-one
 //! update of Σ (O(n²) each, n³ memory-bound operations per sweep). Here all
 //! sites are updated together from the current marginals ("parallel EP"),
-//! then Σ and μ are recomputed from chol(B), B = I + S̃½KS̃½, exactly as GPML
+//! then Σ and μ are recomputed from chol(B), B = I + S̃½KS̃½, as GPML
 //! does after each sweep for stability. A sweep is therefore one Cholesky
-//! and one triangular solve, both BLAS-3. The fixed points are the same
+//! and one triangular inverse (diag Σ = (1 − diag B⁻¹)/τ̃, with exact
+//! column solves where that loses precision), both BLAS-3. The fixed points are the same
 //! moment-matching equations, so converged sites and log Z agree with the
 //! sequential schedule. Parallel updates can overshoot, so the step is
 //! damped (τ̃ ← (1−η)τ̃ + ητ̃_new, same for ν̃) and η is halved whenever the
@@ -29,7 +30,8 @@
 
 use faer::Mat;
 
-use super::linalg::{chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, mat_vec, solve_lower, solve_lower_mat, solve_lower_t};
+use super::laplace::posterior_variance_diag;
+use super::linalg::{chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, par, solve_lower, solve_lower_t};
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
 use super::GpError;
 use super::kernel::{Inputs, Kernel};
@@ -86,18 +88,25 @@ fn marginals(k: &Mat<f64>, y: &[f64], tau: &[f64], nu: &[f64]) -> Result<Margina
         // Fresh sites: Σ = K, no solve needed.
         ((0..n).map(|j| k[(j, j)]).collect::<Vec<f64>>(), knu)
     } else {
-        // V = L\(S½K): Σ = K − VᵀV.
-        let mut v = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)]);
-        solve_lower_mat(&l, &mut v);
-        let sigma_diag: Vec<f64> = (0..n)
-            .map(|j| {
-                let c = v.col_as_slice(j);
-                k[(j, j)] - dot(c, c)
+        // diag Σ from diag(B⁻¹) = squared column norms of L⁻¹ (one triangular
+        // inverse, n³/3), with exact column solves where that is imprecise.
+        let mut linv = Mat::<f64>::zeros(n, n);
+        faer::linalg::triangular_inverse::invert_lower_triangular(linv.as_mut(), l.as_ref(), par());
+        let binv_diag: Vec<f64> = (0..n)
+            .map(|i| {
+                let c = &linv.col_as_slice(i)[i..];
+                dot(c, c)
             })
             .collect();
-        let vnu = mat_vec(v.as_ref(), nu);
-        let vtvnu = mat_t_vec(v.as_ref(), &vnu);
-        (sigma_diag, (0..n).map(|i| knu[i] - vtvnu[i]).collect())
+        drop(linv);
+        let sigma_diag = posterior_variance_diag(k, &sw, &l, &binv_diag);
+        // μ = Σν̃ = Kν̃ − K S½ B⁻¹ S½ K ν̃.
+        let mut c: Vec<f64> = (0..n).map(|i| sw[i] * knu[i]).collect();
+        solve_lower(&l, &mut c);
+        solve_lower_t(&l, &mut c);
+        let sc: Vec<f64> = (0..n).map(|i| sw[i] * c[i]).collect();
+        let ksc = mat_t_vec(k.as_ref(), &sc);
+        (sigma_diag, (0..n).map(|i| knu[i] - ksc[i]).collect())
     };
     // −log Z as in GPML's infEP (zero prior mean).
     let mut nlz = half_log_det(&l) - 0.5 * dot(nu, &mu);

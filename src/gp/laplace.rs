@@ -12,7 +12,8 @@
 //! log q(y|X) = −½aᵀf + Σ log p(y|f) − Σ ln L_ii, all at the mode.
 //!
 //! Gradient (Alg. 5.1): R = W½Lᵀ\(L\W½), C = L\(W½K),
-//! s2 = +½ diag(K − CᵀC) ∇³ log p (this sign is the one that matches finite
+//! s2 = +½ diag(K − CᵀC) ∇³ log p (the diagonal from B⁻¹, see
+//! [`posterior_variance_diag`]) (this sign is the one that matches finite
 //! differences with W = −∇∇ log p, see the tests), and per hyperparameter
 //! s1 = ½aᵀ∂K a − ½tr(R ∂K), b = ∂K ∇log p, s3 = b − KRb,
 //! ∂ log q/∂θ_j = s1 + s2ᵀs3.
@@ -21,7 +22,7 @@ use faer::Mat;
 
 use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
-use super::linalg::{chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_mat, solve_lower_t};
+use super::linalg::{chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_t};
 use super::GpError;
 
 /// Mode-finding controls.
@@ -147,23 +148,16 @@ pub fn laplace_mode(k: &Mat<f64>, y: &[f64], lik: Likelihood, warm_a: Option<&[f
 pub fn laplace_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &LaplacePosterior) -> Vec<f64> {
     let n = x.n;
     let sw = &post.sqrt_w;
-    // R = W½ B⁻¹ W½.
+    // R = W½ B⁻¹ W½ (B⁻¹'s diagonal first gives diag(K − CᵀC), see below).
     let mut r = inverse_from_chol(&post.l);
+    let binv_diag: Vec<f64> = (0..n).map(|i| r[(i, i)]).collect();
+    let post_var = posterior_variance_diag(k, sw, &post.l, &binv_diag);
     for j in 0..n {
         for i in 0..n {
             r[(i, j)] *= sw[i] * sw[j];
         }
     }
-    // C = L \ (W½ K); diag(CᵀC) = squared column norms.
-    let mut c = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)]);
-    solve_lower_mat(&post.l, &mut c);
-    let s2: Vec<f64> = (0..n)
-        .map(|j| {
-            let col = c.col_as_slice(j);
-            0.5 * (k[(j, j)] - dot(col, col)) * post.d3logp[j]
-        })
-        .collect();
-    drop(c);
+    let s2: Vec<f64> = (0..n).map(|j| 0.5 * post_var[j] * post.d3logp[j]).collect();
     let con = kernel.contract(x, Some(r.as_ref()), &[&post.a, &post.dlogp]);
     (0..kernel.theta.len())
         .map(|j| {
@@ -173,6 +167,29 @@ pub fn laplace_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &Laplac
             let krb = mat_t_vec(k.as_ref(), &rb);
             let s3: Vec<f64> = (0..n).map(|i| b[i] - krb[i]).collect();
             s1 + dot(&s2, &s3)
+        })
+        .collect()
+}
+
+/// diag(K − CᵀC) = diag((K⁻¹ + W)⁻¹), C = L\(W½K), without the n³ solve:
+/// (K⁻¹ + W)⁻¹ = W^−½(I − B⁻¹)W^−½, so entry i is (1 − [B⁻¹]_ii)/W_i. Where
+/// that loses precision (W_i = 0, or 1 − [B⁻¹]_ii below 1e-5) the column
+/// C[:, i] = L\(W½K[:, i]) is solved exactly instead (O(n²) each, in parallel).
+pub(crate) fn posterior_variance_diag(k: &Mat<f64>, sqrt_w: &[f64], l: &Mat<f64>, binv_diag: &[f64]) -> Vec<f64> {
+    use rayon::prelude::*;
+    let n = sqrt_w.len();
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let w = sqrt_w[i] * sqrt_w[i];
+            let om = 1.0 - binv_diag[i];
+            if w > 0.0 && om > 1e-5 {
+                om / w
+            } else {
+                let mut c: Vec<f64> = (0..n).map(|r| sqrt_w[r] * k[(r, i)]).collect();
+                solve_lower(l, &mut c);
+                k[(i, i)] - dot(&c, &c)
+            }
         })
         .collect()
 }
