@@ -81,11 +81,11 @@ fn bench(c: &mut Criterion) {
         let (xl, yl) = bench_table(7000, 19);
         for method in [Method::Laplace, Method::Ep] {
             let mut cfg = config(method, 19);
-            cfg.opt.max_iterations = 3;
+            cfg.opt.max_iterations = 1;
             let t0 = Instant::now();
             let fit = fit_gpc(&xl, &yl, &cfg).expect("large fit");
             eprintln!(
-                "report n=7000 {:?}: {:.1} s for {} evaluations (max 3 iterations), lml {:.4}",
+                "report n=7000 {:?}: {:.1} s for {} evaluations (1 L-BFGS iteration), lml {:.4}",
                 method,
                 t0.elapsed().as_secs_f64(),
                 fit.report.evaluations,

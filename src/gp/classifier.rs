@@ -169,10 +169,10 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         (cfg.kernel.clone(), FitReport { evaluations: 1, iterations: 0, stop: StopReason::Fixed, best_start: 0 }, Warm::None)
     } else {
         let (lo, hi) = cfg.bounds.for_kernel(&cfg.kernel, x.d);
-        // During the search EP sites are converged to 1e-6 (enough for the
+        // During the search EP sites are converged to 1e-5 (enough for the
         // gradient the optimiser needs); the final evaluation uses `cfg.ep`.
         let mut search_cfg = cfg.clone();
-        search_cfg.ep.site_tol = cfg.ep.site_tol.max(1e-6);
+        search_cfg.ep.site_tol = cfg.ep.site_tol.max(1e-5);
         let search_cfg = search_cfg;
         let mut best: Option<(f64, Vec<f64>, usize, StopReason, Warm)> = None;
         let (mut evaluations, mut iterations) = (0, 0);

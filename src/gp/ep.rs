@@ -47,7 +47,7 @@ pub struct EpOptions {
 
 impl Default for EpOptions {
     fn default() -> Self {
-        EpOptions { site_tol: 1e-8, max_sweeps: 300, damping: 0.8 }
+        EpOptions { site_tol: 1e-8, max_sweeps: 300, damping: 1.0 }
     }
 }
 
@@ -78,13 +78,19 @@ struct Marginals {
 fn marginals(k: &Mat<f64>, y: &[f64], tau: &[f64], nu: &[f64]) -> Result<Marginals, GpError> {
     let n = y.len();
     let sw: Vec<f64> = tau.iter().map(|t| t.max(0.0).sqrt()).collect();
-    let mut l = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)] * sw[j]);
-    for i in 0..n {
-        l[(i, i)] += 1.0;
-    }
-    let jitter = chol_in_place(&mut l, "ep B = I + S½KS½")?;
+    let fresh = tau.iter().all(|t| *t == 0.0);
+    let (l, jitter) = if fresh {
+        (Mat::<f64>::identity(n, n), 0.0)
+    } else {
+        let mut l = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)] * sw[j]);
+        for i in 0..n {
+            l[(i, i)] += 1.0;
+        }
+        let jitter = chol_in_place(&mut l, "ep B = I + S½KS½")?;
+        (l, jitter)
+    };
     let knu = mat_t_vec(k.as_ref(), nu);
-    let (sigma_diag, mu) = if tau.iter().all(|t| *t == 0.0) {
+    let (sigma_diag, mu) = if fresh {
         // Fresh sites: Σ = K, no solve needed.
         ((0..n).map(|j| k[(j, j)]).collect::<Vec<f64>>(), knu)
     } else {

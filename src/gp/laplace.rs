@@ -173,7 +173,8 @@ pub fn laplace_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &Laplac
 
 /// diag(K − CᵀC) = diag((K⁻¹ + W)⁻¹), C = L\(W½K), without the n³ solve:
 /// (K⁻¹ + W)⁻¹ = W^−½(I − B⁻¹)W^−½, so entry i is (1 − [B⁻¹]_ii)/W_i. Where
-/// that loses precision (W_i = 0, or 1 − [B⁻¹]_ii below 1e-5) the column
+/// that loses precision (W_i = 0, or 1 − [B⁻¹]_ii below 1e-7, where the
+/// relative rounding error would exceed ~1e-9) the column
 /// C[:, i] = L\(W½K[:, i]) is solved exactly instead (O(n²) each, in parallel).
 pub(crate) fn posterior_variance_diag(k: &Mat<f64>, sqrt_w: &[f64], l: &Mat<f64>, binv_diag: &[f64]) -> Vec<f64> {
     use rayon::prelude::*;
@@ -183,7 +184,7 @@ pub(crate) fn posterior_variance_diag(k: &Mat<f64>, sqrt_w: &[f64], l: &Mat<f64>
         .map(|i| {
             let w = sqrt_w[i] * sqrt_w[i];
             let om = 1.0 - binv_diag[i];
-            if w > 0.0 && om > 1e-5 {
+            if w > 0.0 && om > 1e-7 {
                 om / w
             } else {
                 let mut c: Vec<f64> = (0..n).map(|r| sqrt_w[r] * k[(r, i)]).collect();
