@@ -204,7 +204,7 @@ pub fn describe(only: Option<&str>, md: bool) -> Result<String, String> {
                     "| `{}` | `{}` | {} | {} | {} |\n",
                     d.name,
                     d.ty.replace(' ', ""),
-                    d.default.map(|x| format!("`{x}`")).unwrap_or_else(|| "required".into()),
+                    d.default.as_ref().map(|x| format!("`{x}`")).unwrap_or_else(|| "required".into()),
                     d.unit,
                     d.doc
                 ));
@@ -222,7 +222,7 @@ pub fn describe(only: Option<&str>, md: bool) -> Result<String, String> {
                     "  param  {:<22} {} = {}{unit}: {}\n",
                     d.name,
                     d.ty.replace(' ', ""),
-                    d.default.unwrap_or("(required)"),
+                    d.default.as_deref().unwrap_or("(required)"),
                     d.doc
                 ));
             }

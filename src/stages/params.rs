@@ -9,8 +9,9 @@ use serde::de::DeserializeOwned;
 pub struct ParamDoc {
     pub name: &'static str,
     pub ty: &'static str,
-    /// The default as written in the code, or `None` when the key is required.
-    pub default: Option<&'static str>,
+    /// The default as a pipeline file would write it (`none` for an absent option),
+    /// or `None` when the key is required.
+    pub default: Option<String>,
     pub unit: &'static str,
     pub doc: String,
 }
@@ -30,6 +31,19 @@ pub trait Params: Sized + serde::Serialize + Send + Sync + 'static {
     fn from_raw(raw: &RawParams) -> Result<Self, ParamError>;
     fn docs() -> Vec<ParamDoc>;
     fn keys() -> &'static [&'static str];
+}
+
+/// A default value as TOML-like text: `"laplace"`, `[]`, `1.0`, `none`.
+pub fn show_default<T: serde::Serialize>(v: T) -> String {
+    match serde_json::to_value(&v) {
+        Ok(serde_json::Value::Null) => "none".into(),
+        Ok(serde_json::Value::Number(n)) if n.is_f64() => {
+            let x = n.as_f64().unwrap_or_default();
+            if x == x.trunc() && x.abs() < 1e15 { format!("{x:.1}") } else { x.to_string() }
+        }
+        Ok(other) => other.to_string(),
+        Err(_) => "?".into(),
+    }
 }
 
 /// Decodes one value into the field's type, with a message that says what was expected.
@@ -139,7 +153,7 @@ macro_rules! stage_params {
                     $crate::stages::params::ParamDoc {
                         name: stringify!($field),
                         ty: stringify!($ty),
-                        default: None $( .or(Some(stringify!($default))) )?,
+                        default: None $( .or(Some($crate::stages::params::show_default::<$ty>($default))) )?,
                         unit: $unit,
                         doc: [$($doc),*].iter().map(|s: &&str| s.trim()).collect::<Vec<_>>().join(" "),
                     },
