@@ -7,4 +7,5 @@
 
 pub mod data;
 pub mod pipeline;
+pub mod sim;
 pub mod stages;

@@ -8,6 +8,8 @@
 
 pub mod params;
 pub mod source;
+pub mod stairs_dataset;
+pub mod supervisor_eval;
 pub mod testing;
 
 use std::collections::BTreeMap;
@@ -153,6 +155,8 @@ pub fn kind<S: Stage>() -> Box<dyn DynStage> {
 pub fn registry() -> Vec<Box<dyn DynStage>> {
     vec![
         kind::<source::Source>(),
+        kind::<stairs_dataset::StairsDataset>(),
+        kind::<supervisor_eval::SupervisorEval>(),
         kind::<testing::Sleep>(),
         kind::<testing::Synth>(),
         kind::<testing::Scale>(),

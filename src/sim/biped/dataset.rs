@@ -1,0 +1,451 @@
+//! The stair dataset of seed §4: stances at right-foot touchdown, extended
+//! with the next stair's distance δ and height h, each simulated with each
+//! controller and labelled "success" when the biped climbs the stair and then
+//! comes close to that controller's stable gait.
+//!
+//! Definitions (also in `datasets/README.md`):
+//! - *Extended state* (19 numbers, [`FEATURE_NAMES`]): the 7 link world
+//!   angles and their rates, COM height above the ground under the stance
+//!   foot, COM velocity, δ = stair edge x − stance (right) toe x, h.
+//! - *Gait descriptor* (17 numbers): the extended state without δ and h.
+//! - *Stable-gait set* of a controller: descriptors at the touchdowns of its
+//!   normal execution on flat ground from the start state, in the window
+//!   [`DatasetConfig::warmup_s`], `warmup_s + sample_s`] (left touchdowns
+//!   mirrored, seed §4: "the reversed stance").
+//! - *Success* at a touchdown: the hip is `climb_margin_m` past the edge,
+//!   the stance heel is on the upper level, and the descriptor's L2 distance
+//!   to the nearest member of the controller's stable-gait set is at most
+//!   `stable_threshold`. *Failure*: a fall, or no success within
+//!   `horizon_s`. So the label is never decided before the stair is reached.
+
+use std::sync::Arc;
+
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+
+use super::episode::{Episode, FallReason, StepEvent};
+use super::gait::{Fsm, GaitSet};
+use super::model::{BodyState, Coords, Side, LINKS, LINK_NAMES};
+use super::terrain::Terrain;
+
+/// FSM state the SIMBICON start state is entered in. The start pose has the
+/// left foot just planted ahead (its knee extending, left ankle 4 cm ahead
+/// of the hip), so it is the beginning of a left stance: state 2.
+pub const START_FSM_STATE: u8 = 2;
+
+/// Length of the extended state.
+pub const N_FEATURES: usize = 19;
+/// Length of the gait descriptor.
+pub const N_DESCRIPTOR: usize = 17;
+
+/// Column names of the extended state, with units.
+pub fn feature_names() -> Vec<String> {
+    let mut v: Vec<String> = LINK_NAMES.iter().map(|l| format!("{l}_angle_rad")).collect();
+    v.extend(LINK_NAMES.iter().map(|l| format!("{l}_omega_radps")));
+    v.extend(["com_y_m", "com_vx_mps", "com_vy_mps", "stair_distance_m", "stair_height_m"].map(String::from));
+    v
+}
+
+/// The names of [`feature_names`] as a constant list (for docs and tests).
+pub const FEATURE_NAMES: [&str; N_FEATURES] = [
+    "torso_angle_rad",
+    "r_thigh_angle_rad",
+    "r_shin_angle_rad",
+    "r_foot_angle_rad",
+    "l_thigh_angle_rad",
+    "l_shin_angle_rad",
+    "l_foot_angle_rad",
+    "torso_omega_radps",
+    "r_thigh_omega_radps",
+    "r_shin_omega_radps",
+    "r_foot_omega_radps",
+    "l_thigh_omega_radps",
+    "l_shin_omega_radps",
+    "l_foot_omega_radps",
+    "com_y_m",
+    "com_vx_mps",
+    "com_vy_mps",
+    "stair_distance_m",
+    "stair_height_m",
+];
+
+/// The 17-number gait descriptor of a body at a right-foot touchdown
+/// (mirror a left touchdown with [`BodyState::swapped`] first).
+pub fn descriptor(b: &BodyState, ground_y: f64) -> [f64; N_DESCRIPTOR] {
+    let mut d = [0.0; N_DESCRIPTOR];
+    for i in 0..LINKS {
+        d[i] = b.links[i].angle;
+        d[LINKS + i] = b.links[i].omega;
+    }
+    let (_, cy, vx, vy) = b.com();
+    d[14] = cy - ground_y;
+    d[15] = vx;
+    d[16] = vy;
+    d
+}
+
+/// The 19-number extended state (seed §4).
+pub fn extended_state(b: &BodyState, ground_y: f64, delta: f64, h: f64) -> [f64; N_FEATURES] {
+    let mut x = [0.0; N_FEATURES];
+    x[..N_DESCRIPTOR].copy_from_slice(&descriptor(b, ground_y));
+    x[17] = delta;
+    x[18] = h;
+    x
+}
+
+/// Sizes, ranges and thresholds of the dataset (the stage's params).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DatasetConfig {
+    pub stances: usize,
+    pub distances: usize,
+    pub heights: usize,
+    pub distance_min_m: f64,
+    pub distance_max_m: f64,
+    pub height_min_m: f64,
+    pub height_max_m: f64,
+    pub horizon_s: f64,
+    pub warmup_s: f64,
+    pub sample_s: f64,
+    pub switch_steps: usize,
+    pub climb_margin_m: f64,
+    pub stable_threshold: f64,
+    /// Physics step (s).
+    pub dt_s: f64,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        DatasetConfig {
+            stances: 40,
+            distances: 20,
+            heights: 10,
+            distance_min_m: 0.10,
+            distance_max_m: 2.5,
+            height_min_m: 0.03,
+            height_max_m: 0.30,
+            horizon_s: 5.0,
+            warmup_s: 10.0,
+            sample_s: 10.0,
+            switch_steps: 3,
+            climb_margin_m: 0.3,
+            stable_threshold: 1.0,
+            dt_s: super::episode::DT,
+        }
+    }
+}
+
+fn linspace(a: f64, b: f64, n: usize) -> Vec<f64> {
+    if n <= 1 {
+        return vec![a];
+    }
+    (0..n).map(|i| a + (b - a) * i as f64 / (n - 1) as f64).collect()
+}
+
+impl DatasetConfig {
+    pub fn distance_grid(&self) -> Vec<f64> {
+        linspace(self.distance_min_m, self.distance_max_m, self.distances)
+    }
+    pub fn height_grid(&self) -> Vec<f64> {
+        linspace(self.height_min_m, self.height_max_m, self.heights)
+    }
+    pub fn rows(&self) -> usize {
+        self.stances * self.distances * self.heights
+    }
+}
+
+/// A touchdown seen in a run: time, the body mirrored to a right touchdown
+/// and the ground height under the stance foot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Touchdown {
+    pub time_s: f64,
+    pub side: Side,
+    /// The body as a right-foot touchdown (left touchdowns mirrored).
+    pub body: BodyState,
+    pub ground_y: f64,
+}
+
+/// Runs `ep` until `until_s` of its time, calling `on_touchdown` at every
+/// touchdown (with the gait switch it returns, if any). Stops at a fall.
+pub fn run_with<F: FnMut(&Episode, &Touchdown) -> Option<usize>>(
+    ep: &mut Episode,
+    until_s: f64,
+    mut on_touchdown: F,
+) -> Option<FallReason> {
+    while ep.time < until_s - 1e-9 {
+        match ep.step() {
+            StepEvent::Fall(r) => return Some(r),
+            StepEvent::Touchdown(side) => {
+                let td = touchdown(ep, side);
+                if let Some(g) = on_touchdown(ep, &td) {
+                    ep.switch_gait(g);
+                }
+            }
+            StepEvent::None => {}
+        }
+    }
+    None
+}
+
+/// The touchdown record of the episode's current state.
+pub fn touchdown(ep: &Episode, side: Side) -> Touchdown {
+    let b = ep.body();
+    let body = if side == Side::Right { b } else { b.swapped() };
+    let ground_y = ep.terrain.height_at(body.ankle(Side::Right).0);
+    Touchdown { time_s: ep.time, side, body, ground_y }
+}
+
+/// A run of gait `g` on flat ground from the SIMBICON start state.
+pub fn start_episode(gaits: &Arc<GaitSet>, g: usize, dt: f64) -> Episode {
+    Episode::new(gaits.clone(), Terrain::flat(), &Coords::simbicon_start().to_body(), Fsm { gait: g, state: START_FSM_STATE })
+        .with_dt(dt)
+}
+
+/// Touchdowns of gait `g`'s normal execution in [t0, t1].
+pub fn normal_touchdowns(gaits: &Arc<GaitSet>, g: usize, t0: f64, t1: f64, dt: f64) -> (Vec<Touchdown>, Option<FallReason>) {
+    let mut ep = start_episode(gaits, g, dt);
+    let mut out = Vec::new();
+    let fall = run_with(&mut ep, t1, |_, td| {
+        if td.time_s >= t0 {
+            out.push(*td);
+        }
+        None
+    });
+    (out, fall)
+}
+
+/// Per controller, the stable-gait set (descriptors of normal execution).
+#[derive(Debug, Clone)]
+pub struct Reference {
+    pub sets: Vec<Vec<[f64; N_DESCRIPTOR]>>,
+}
+
+impl Reference {
+    pub fn build(gaits: &Arc<GaitSet>, cfg: &DatasetConfig) -> Reference {
+        let sets = (0..gaits.gaits.len())
+            .map(|g| {
+                let (tds, _) = normal_touchdowns(gaits, g, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
+                tds.iter().map(|t| descriptor(&t.body, t.ground_y)).collect()
+            })
+            .collect();
+        Reference { sets }
+    }
+
+    /// L2 distance from `d` to the nearest member of gait `g`'s set (∞ if empty).
+    pub fn distance(&self, g: usize, d: &[f64; N_DESCRIPTOR]) -> f64 {
+        self.sets[g]
+            .iter()
+            .map(|r| r.iter().zip(d).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt())
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Where a stance came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stance {
+    /// A right-foot touchdown, shifted so the right toe is at x = 0.
+    pub body: BodyState,
+    /// `walk`, or `walk>high_step` for a stance after a switch.
+    pub source: String,
+    /// Gait the stance was produced by (the new one after a switch).
+    pub gait: usize,
+    /// Right touchdowns since the switch (0 for normal execution).
+    pub steps_after_switch: usize,
+}
+
+fn normalised(b: &BodyState) -> BodyState {
+    b.shifted(-b.toe(Side::Right).0, 0.0)
+}
+
+/// The stance pool: per source (each gait's normal execution, then each
+/// ordered switch a→b made at a right touchdown after `warmup_s`), the right
+/// touchdowns, and `cfg.stances` of them picked round-robin over sources
+/// with a seeded generator. A function of (gaits, cfg, seed) alone.
+pub fn stances(gaits: &Arc<GaitSet>, cfg: &DatasetConfig, seed: u64) -> Vec<Stance> {
+    let n = gaits.gaits.len();
+    let names: Vec<&str> = gaits.gaits.iter().map(|g| g.name.as_str()).collect();
+    let mut pools: Vec<Vec<Stance>> = Vec::new();
+    for g in 0..n {
+        let (tds, _) = normal_touchdowns(gaits, g, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
+        pools.push(
+            tds.iter()
+                .filter(|t| t.side == Side::Right)
+                .map(|t| Stance { body: normalised(&t.body), source: names[g].to_string(), gait: g, steps_after_switch: 0 })
+                .collect(),
+        );
+    }
+    for a in 0..n {
+        for b in 0..n {
+            if a == b {
+                continue;
+            }
+            let mut ep = start_episode(gaits, a, cfg.dt_s);
+            let mut pool = Vec::new();
+            let mut switched = false;
+            let mut steps = 0;
+            let _ = run_with(&mut ep, cfg.warmup_s + 8.0, |_, td| {
+                if td.side != Side::Right || td.time_s < cfg.warmup_s {
+                    return None;
+                }
+                if !switched {
+                    switched = true;
+                    return Some(b);
+                }
+                steps += 1;
+                if steps <= cfg.switch_steps {
+                    pool.push(Stance {
+                        body: normalised(&td.body),
+                        source: format!("{}>{}", names[a], names[b]),
+                        gait: b,
+                        steps_after_switch: steps,
+                    });
+                }
+                None
+            });
+            pools.push(pool);
+        }
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(cfg.stances);
+    let mut src = 0;
+    let mut misses = 0;
+    while out.len() < cfg.stances && misses < pools.len() {
+        let np = pools.len();
+        let p = &mut pools[src % np];
+        src += 1;
+        if p.is_empty() {
+            misses += 1;
+            continue;
+        }
+        misses = 0;
+        let k = rng.random_range(0..p.len());
+        out.push(p.remove(k));
+    }
+    out
+}
+
+/// How a trial ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Reason {
+    Success,
+    Fall,
+    Timeout,
+}
+
+impl Reason {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Reason::Success => "success",
+            Reason::Fall => "fall",
+            Reason::Timeout => "timeout",
+        }
+    }
+}
+
+/// The outcome of one trial.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrialResult {
+    pub reason: Reason,
+    /// Simulated time until success, fall or timeout (s).
+    pub time_s: f64,
+    /// Hip x travelled (m).
+    pub distance_m: f64,
+    /// The hip got `climb_margin_m` past the edge with the stance heel above it.
+    pub climbed: bool,
+    /// Smallest stable-gait distance at a touchdown after climbing (∞ if none).
+    pub stable_distance: f64,
+}
+
+/// Runs `ep` with its current gait for up to `horizon_s` more seconds and
+/// decides success (module docs): `edge` is the stair to climb, or `None` to
+/// ask only for a stable gait (at any touchdown after the first).
+pub fn trial(ep: &mut Episode, edge: Option<f64>, reference: &Reference, cfg: &DatasetConfig) -> TrialResult {
+    let t0 = ep.time;
+    let x0 = ep.hip().0;
+    let g = ep.fsm.gait;
+    let mut climbed = edge.is_none();
+    let mut best = f64::INFINITY;
+    let mut result = None;
+    while ep.time < t0 + cfg.horizon_s - 1e-9 {
+        match ep.step() {
+            StepEvent::Fall(_) => {
+                result = Some(Reason::Fall);
+                break;
+            }
+            StepEvent::Touchdown(side) => {
+                let td = touchdown(ep, side);
+                let hip_x = td.body.hip().0 .0;
+                let heel_x = td.body.heel(Side::Right).0;
+                if let Some(e) = edge {
+                    if hip_x > e + cfg.climb_margin_m && heel_x > e {
+                        climbed = true;
+                    }
+                }
+                if climbed && ep.time > t0 + 0.05 {
+                    let d = reference.distance(g, &descriptor(&td.body, td.ground_y));
+                    best = best.min(d);
+                    if d <= cfg.stable_threshold {
+                        result = Some(Reason::Success);
+                        break;
+                    }
+                }
+            }
+            StepEvent::None => {}
+        }
+    }
+    TrialResult {
+        reason: result.unwrap_or(Reason::Timeout),
+        time_s: ep.time - t0,
+        distance_m: ep.hip().0 - x0,
+        climbed: climbed && edge.is_some(),
+        stable_distance: best,
+    }
+}
+
+/// One dataset trial: stance `body` (right toe at x = 0), a stair δ ahead of
+/// the right toe of height h, gait `g` entered in state 0.
+pub fn stair_trial(
+    gaits: &Arc<GaitSet>,
+    reference: &Reference,
+    cfg: &DatasetConfig,
+    body: &BodyState,
+    delta: f64,
+    h: f64,
+    g: usize,
+) -> TrialResult {
+    let edge = body.toe(Side::Right).0 + delta;
+    let mut ep = Episode::new(gaits.clone(), Terrain::single(edge, h), body, Fsm { gait: g, state: 0 }).with_dt(cfg.dt_s);
+    trial(&mut ep, Some(edge), reference, cfg)
+}
+
+#[cfg(test)]
+mod explore {
+    use super::*;
+    use crate::sim::biped::episode::Episode;
+
+    fn speed_run(gaits: &Arc<GaitSet>, g: usize, state: u8, secs: f64) -> String {
+        let mut ep = Episode::new(gaits.clone(), Terrain::flat(), &Coords::simbicon_start().to_body(), Fsm { gait: g, state });
+        let mut x10 = None;
+        let mut tds = 0;
+        let fall = run_with(&mut ep, secs, |e, _| {
+            tds += 1;
+            if x10.is_none() && e.time >= 10.0 {
+                x10 = Some((e.time, e.hip().0));
+            }
+            None
+        });
+        let (t, x) = (ep.time, ep.hip().0);
+        let v = x10.map(|(t0, x0)| (x - x0) / (t - t0)).unwrap_or(f64::NAN);
+        format!("gait {g} state {state}: t={t:.2} x={x:.2} fall={fall:?} tds={tds} v10-30={v:.3}")
+    }
+
+    #[test]
+    #[ignore]
+    fn explore_gaits() {
+        let gaits = Arc::new(GaitSet::builtin());
+        for g in 0..3 {
+            for s in [0u8, 2] {
+                eprintln!("{}", speed_run(&gaits, g, s, 30.0));
+            }
+        }
+    }
+}

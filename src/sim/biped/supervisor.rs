@@ -1,0 +1,303 @@
+//! The supervisor of seed §2.2: at every touchdown it picks the controller
+//! for the next steps. Policies: one controller alone; classifiers (the
+//! seed's rule: priority walk > slow walk > high step among controllers
+//! predicted to succeed with p > 0.5, else the most probable); and an oracle
+//! that clones the episode, simulates each controller ahead with the
+//! dataset's success test and takes the first by priority that succeeds.
+//!
+//! Left touchdowns are mirrored to right ones before asking a classifier
+//! (seed §4: the gaits are symmetric). When no stair lies ahead, a far, low
+//! stair (`no_stair_distance_m`, `no_stair_height_m`) stands in for it.
+
+use std::sync::Arc;
+
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+
+use super::dataset::{extended_state, trial, DatasetConfig, Reason, Reference, Stance, Touchdown, FEATURE_NAMES};
+use super::episode::{Episode, StepEvent};
+use super::gait::{Fsm, GaitSet};
+use super::model::Side;
+use super::terrain::{Stair, Terrain};
+use super::BipedError;
+
+/// A binary classifier of "this controller succeeds from this extended state".
+/// Implemented by the GP classifiers (`crate::gp::GpcModel`, wired at merge)
+/// and by hand-written rules in tests.
+pub trait Classifier: Send + Sync {
+    /// The label it predicts, e.g. `success_walk`.
+    fn label(&self) -> &str;
+    /// `ep` or `laplace` (or anything, for hand-written rules).
+    fn method(&self) -> &str;
+    /// Feature column names, in the order `p_success` expects them.
+    fn features(&self) -> &[String];
+    /// P(success) for raw feature values in `features()` order.
+    fn p_success(&self, row: &[f64]) -> f64;
+}
+
+/// A classifier with its features looked up in the extended state.
+pub struct Bound {
+    pub classifier: Box<dyn Classifier>,
+    columns: Vec<usize>,
+}
+
+impl Bound {
+    pub fn new(classifier: Box<dyn Classifier>) -> Result<Bound, BipedError> {
+        let columns = classifier
+            .features()
+            .iter()
+            .map(|f| {
+                FEATURE_NAMES.iter().position(|n| n == f).ok_or_else(|| BipedError::UnknownFeature {
+                    label: classifier.label().to_string(),
+                    feature: f.clone(),
+                    known: FEATURE_NAMES.join(", "),
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Bound { classifier, columns })
+    }
+
+    pub fn p(&self, x: &[f64]) -> f64 {
+        let row: Vec<f64> = self.columns.iter().map(|&c| x[c]).collect();
+        self.classifier.p_success(&row)
+    }
+}
+
+/// The seed's choice rule: the first controller (priority order) with
+/// p > 0.5, else the most probable (ties to the higher priority).
+pub fn choose(p: &[f64]) -> usize {
+    if let Some(i) = p.iter().position(|&q| q > 0.5) {
+        return i;
+    }
+    let mut best = 0;
+    for (i, &q) in p.iter().enumerate() {
+        if q > p[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// How the controller is chosen at each touchdown.
+pub enum Policy {
+    Single(usize),
+    /// One bound classifier per gait, in gait (priority) order.
+    Classifiers(Vec<Bound>),
+    Oracle,
+}
+
+/// Course and run settings.
+#[derive(Debug, Clone, Serialize)]
+pub struct CourseConfig {
+    pub stairs: usize,
+    pub height_min_m: f64,
+    pub height_max_m: f64,
+    pub gap_min_m: f64,
+    pub gap_max_m: f64,
+    /// Simulated time limit of one course (s).
+    pub horizon_s: f64,
+    /// The course is complete when the hip is this far past the last edge (m).
+    pub finish_margin_m: f64,
+    pub no_stair_distance_m: f64,
+    pub no_stair_height_m: f64,
+}
+
+impl Default for CourseConfig {
+    fn default() -> Self {
+        CourseConfig {
+            stairs: 8,
+            height_min_m: 0.03,
+            height_max_m: 0.30,
+            gap_min_m: 1.0,
+            gap_max_m: 3.0,
+            horizon_s: 40.0,
+            finish_margin_m: 1.0,
+            no_stair_distance_m: 2.5,
+            no_stair_height_m: 0.03,
+        }
+    }
+}
+
+/// A seeded random course: the first edge `gap` ahead of x = 0 (the start
+/// stance's right toe), then one stair per gap.
+pub fn random_course(cfg: &CourseConfig, seed: u64) -> Terrain {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut x = 0.0;
+    let mut stairs = Vec::with_capacity(cfg.stairs);
+    for _ in 0..cfg.stairs {
+        x += rng.random_range(cfg.gap_min_m..=cfg.gap_max_m);
+        let h = rng.random_range(cfg.height_min_m..=cfg.height_max_m);
+        stairs.push(Stair { x, h });
+    }
+    Terrain::with_stairs(stairs)
+}
+
+/// Result of one course under one policy.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CourseResult {
+    /// Stairs whose edge the hip passed by the climb margin.
+    pub stairs_climbed: usize,
+    pub completed: bool,
+    pub fell: bool,
+    pub time_s: f64,
+    pub distance_m: f64,
+    /// Touchdowns at which the controller changed.
+    pub switches: usize,
+    /// Touchdowns spent choosing each controller.
+    pub choices: [usize; 3],
+}
+
+/// The extended state at a touchdown on a course (mirrored to the right foot).
+pub fn course_state(td: &Touchdown, terrain: &Terrain, cc: &CourseConfig) -> [f64; 19] {
+    // `td.body` is in the real x frame (mirroring swaps legs only).
+    let toe = td.body.toe(Side::Right).0;
+    let (delta, h) = match terrain.next_stair(toe) {
+        Some(i) => (terrain.stairs[i].x - toe, terrain.stairs[i].h),
+        None => (cc.no_stair_distance_m, cc.no_stair_height_m),
+    };
+    extended_state(&td.body, td.ground_y, delta, h)
+}
+
+fn decide(ep: &Episode, td: &Touchdown, policy: &Policy, reference: &Reference, dc: &DatasetConfig, cc: &CourseConfig) -> usize {
+    match policy {
+        Policy::Single(g) => *g,
+        Policy::Classifiers(bound) => {
+            let x = course_state(td, &ep.terrain, cc);
+            let p: Vec<f64> = bound.iter().map(|b| b.p(&x)).collect();
+            choose(&p)
+        }
+        Policy::Oracle => {
+            let toe = td.body.toe(Side::Right).0;
+            let edge = ep.terrain.next_stair(toe).map(|i| ep.terrain.stairs[i].x);
+            let mut best = (0usize, f64::NEG_INFINITY);
+            for g in 0..ep.gaits.gaits.len() {
+                let mut ahead = ep.clone();
+                ahead.switch_gait(g);
+                let r = trial(&mut ahead, edge, reference, dc);
+                if r.reason == Reason::Success {
+                    return g;
+                }
+                // Fallback: the controller that stays up longest.
+                let score = if r.reason == Reason::Timeout { f64::INFINITY } else { r.time_s };
+                if score > best.1 {
+                    best = (g, score);
+                }
+            }
+            best.0
+        }
+    }
+}
+
+/// Runs one course from `start` (a right-touchdown stance with its toe at
+/// x = 0) under `policy`.
+pub fn run_course(
+    gaits: &Arc<GaitSet>,
+    reference: &Reference,
+    dc: &DatasetConfig,
+    cc: &CourseConfig,
+    terrain: &Terrain,
+    start: &Stance,
+    policy: &Policy,
+) -> CourseResult {
+    let mut ep = Episode::new(gaits.clone(), terrain.clone(), &start.body, Fsm { gait: start.gait, state: 0 }).with_dt(dc.dt_s);
+    let td0 = Touchdown { time_s: 0.0, side: Side::Right, body: start.body, ground_y: 0.0 };
+    let g0 = decide(&ep, &td0, policy, reference, dc, cc);
+    ep.switch_gait(g0);
+    let mut choices = [0usize; 3];
+    choices[g0.min(2)] += 1;
+    let mut switches = 0;
+    let x0 = ep.hip().0;
+    let finish = terrain.stairs.last().map_or(0.0, |s| s.x) + cc.finish_margin_m;
+    let mut fell = false;
+    let mut completed = false;
+    while ep.time < cc.horizon_s - 1e-9 {
+        match ep.step() {
+            StepEvent::Fall(_) => {
+                fell = true;
+                break;
+            }
+            StepEvent::Touchdown(side) => {
+                if ep.hip().0 > finish {
+                    completed = true;
+                    break;
+                }
+                let b = ep.body();
+                let body = if side == Side::Right { b } else { b.swapped() };
+                let ground_y = ep.terrain.height_at(body.ankle(Side::Right).0);
+                let td = Touchdown { time_s: ep.time, side, body, ground_y };
+                let g = decide(&ep, &td, policy, reference, dc, cc);
+                if g != ep.fsm.gait {
+                    switches += 1;
+                    ep.switch_gait(g);
+                }
+                choices[g.min(2)] += 1;
+            }
+            StepEvent::None => {}
+        }
+    }
+    let hip_x = ep.hip().0;
+    CourseResult {
+        stairs_climbed: terrain.stairs.iter().filter(|s| hip_x > s.x + dc.climb_margin_m).count(),
+        completed,
+        fell,
+        time_s: ep.time,
+        distance_m: hip_x - x0,
+        switches,
+        choices,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn choice_follows_priority_then_probability() {
+        assert_eq!(choose(&[0.9, 0.9, 0.9]), 0);
+        assert_eq!(choose(&[0.2, 0.6, 0.9]), 1);
+        assert_eq!(choose(&[0.2, 0.4, 0.9]), 2);
+        assert_eq!(choose(&[0.2, 0.4, 0.3]), 1);
+        assert_eq!(choose(&[0.3, 0.3, 0.3]), 0);
+    }
+
+    #[test]
+    fn random_courses_respect_their_ranges_and_seed() {
+        let cc = CourseConfig::default();
+        let t = random_course(&cc, 7);
+        assert_eq!(t, random_course(&cc, 7));
+        assert_ne!(t, random_course(&cc, 8));
+        assert_eq!(t.stairs.len(), 8);
+        let mut prev = 0.0;
+        for s in &t.stairs {
+            assert!(s.x - prev >= 1.0 && s.x - prev <= 3.0);
+            assert!(s.h >= 0.03 && s.h <= 0.30);
+            prev = s.x;
+        }
+    }
+
+    struct Named(Vec<String>);
+    impl Classifier for Named {
+        fn label(&self) -> &str {
+            "success_walk"
+        }
+        fn method(&self) -> &str {
+            "rule"
+        }
+        fn features(&self) -> &[String] {
+            &self.0
+        }
+        fn p_success(&self, row: &[f64]) -> f64 {
+            row[0]
+        }
+    }
+
+    #[test]
+    fn binding_looks_features_up_by_name() {
+        let b = Bound::new(Box::new(Named(vec!["stair_height_m".into(), "torso_angle_rad".into()]))).unwrap();
+        let mut x = [0.0; 19];
+        x[18] = 0.25;
+        assert_eq!(b.p(&x), 0.25);
+        let e = Bound::new(Box::new(Named(vec!["knee_rad".into()]))).err().unwrap().to_string();
+        assert!(e.contains("knee_rad") && e.contains("success_walk"), "{e}");
+    }
+}

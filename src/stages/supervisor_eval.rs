@@ -1,0 +1,278 @@
+//! Stage `supervisor_eval`: seeded random stair courses run under each
+//! single controller, the supervisor with the EP classifiers, the supervisor
+//! with the Laplace classifiers, and an oracle that simulates ahead (seed
+//! §2.2 and §5: "the biped was able to climb over stairs as planned").
+//!
+//! The classifiers come from `gpc_train` model files (input `models`, a
+//! list); [`load_classifier`] is the one place that reads them.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::{bail, Context};
+use rayon::prelude::*;
+
+use super::params::ParamError;
+use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
+use crate::data::{self, Table};
+use crate::pipeline::context::derive_seed;
+use crate::sim::biped::dataset::{self as ds, DatasetConfig, Reference, Stance};
+use crate::sim::biped::supervisor::{random_course, run_course, Bound, Classifier, CourseConfig, CourseResult, Policy};
+use crate::sim::biped::{GaitSet, Side};
+
+crate::stage_params! {
+    pub struct SupervisorParams {
+        /// Random stair courses.
+        courses: usize = 200, unit "courses";
+        /// Stairs per course.
+        stairs: usize = 8, unit "stairs";
+        /// Lowest stair.
+        height_min_m: f64 = 0.03, unit "m";
+        /// Highest stair.
+        height_max_m: f64 = 0.30, unit "m";
+        /// Shortest flat run before a stair.
+        gap_min_m: f64 = 1.0, unit "m";
+        /// Longest flat run before a stair.
+        gap_max_m: f64 = 3.0, unit "m";
+        /// Simulated time limit per course.
+        horizon_s: f64 = 40.0, unit "s";
+        /// The course is complete when the hip is this far past the last stair edge.
+        finish_margin_m: f64 = 1.0, unit "m";
+        /// Oracle look-ahead per controller (the dataset's trial horizon).
+        lookahead_s: f64 = 5.0, unit "s";
+        /// Physics step.
+        dt_s: f64 = 0.001, unit "s";
+        /// Normal execution before the start stance and the stable-gait states are sampled (as in stairs_dataset).
+        warmup_s: f64 = 10.0, unit "s";
+        /// Window of normal execution sampled for the stable-gait states.
+        sample_s: f64 = 10.0, unit "s";
+        /// Climb margin past a stair edge (as in stairs_dataset).
+        climb_margin_m: f64 = 0.3, unit "m";
+        /// Stable-gait distance threshold used by the oracle (as in stairs_dataset).
+        stable_threshold: f64 = 1.0, unit "mixed";
+    }
+}
+
+/// Reads one classifier model file. Wired to `crate::gp::GpcModel::load` at merge.
+pub fn load_classifier(path: &Path) -> anyhow::Result<Box<dyn Classifier>> {
+    bail!(
+        "{}: loading GP classifier models is wired at merge (crate::gp::GpcModel::load is on another branch)",
+        path.display()
+    )
+}
+
+pub struct SupervisorEval;
+
+/// Policy names, in the order they are reported.
+pub const POLICIES: [&str; 6] = ["walk", "slow_walk", "high_step", "ep", "laplace", "oracle"];
+
+/// Groups loaded classifiers by method into one bound set per method, in gait order.
+pub fn classifier_policies(
+    models: Vec<(String, Box<dyn Classifier>)>,
+    gaits: &GaitSet,
+) -> anyhow::Result<Vec<(String, Policy)>> {
+    let mut by_method: Vec<(String, Vec<Option<Bound>>)> = Vec::new();
+    for (path, c) in models {
+        let method = c.method().to_string();
+        let label = c.label().to_string();
+        let name = label
+            .strip_prefix("success_")
+            .with_context(|| format!("{path}: classifier label `{label}` should be `success_<controller>`"))?;
+        let g = gaits.index(name).with_context(|| format!("{path}: classifier label `{label}`"))?;
+        let slot = match by_method.iter().position(|(m, _)| *m == method) {
+            Some(i) => i,
+            None => {
+                by_method.push((method.clone(), (0..gaits.gaits.len()).map(|_| None).collect()));
+                by_method.len() - 1
+            }
+        };
+        if by_method[slot].1[g].is_some() {
+            bail!("{path}: a second `{method}` classifier for `{label}`");
+        }
+        by_method[slot].1[g] = Some(Bound::new(c).with_context(|| format!("{path}"))?);
+    }
+    by_method
+        .into_iter()
+        .map(|(m, set)| {
+            let missing: Vec<String> =
+                set.iter().enumerate().filter(|(_, b)| b.is_none()).map(|(g, _)| format!("success_{}", gaits.gaits[g].name)).collect();
+            if !missing.is_empty() {
+                bail!("models: the `{m}` classifiers lack {}", missing.join(", "));
+            }
+            Ok((m, Policy::Classifiers(set.into_iter().flatten().collect())))
+        })
+        .collect()
+}
+
+/// Runs every course under every policy (in parallel, collected in order).
+pub fn evaluate(
+    gaits: &Arc<GaitSet>,
+    reference: &Reference,
+    dc: &DatasetConfig,
+    cc: &CourseConfig,
+    start: &Stance,
+    courses: &[crate::sim::biped::Terrain],
+    policies: &[(String, Policy)],
+    on_done: &(dyn Fn() + Sync),
+) -> Vec<Vec<CourseResult>> {
+    let jobs: Vec<(usize, usize)> = (0..policies.len()).flat_map(|p| (0..courses.len()).map(move |c| (p, c))).collect();
+    let flat: Vec<CourseResult> = jobs
+        .par_iter()
+        .map(|&(p, c)| {
+            let r = run_course(gaits, reference, dc, cc, &courses[c], start, &policies[p].1);
+            on_done();
+            r
+        })
+        .collect();
+    flat.chunks(courses.len().max(1)).map(|c| c.to_vec()).collect()
+}
+
+impl SupervisorParams {
+    fn configs(&self) -> (DatasetConfig, CourseConfig) {
+        let dc = DatasetConfig {
+            horizon_s: self.lookahead_s,
+            warmup_s: self.warmup_s,
+            sample_s: self.sample_s,
+            climb_margin_m: self.climb_margin_m,
+            stable_threshold: self.stable_threshold,
+            dt_s: self.dt_s,
+            ..DatasetConfig::default()
+        };
+        let cc = CourseConfig {
+            stairs: self.stairs,
+            height_min_m: self.height_min_m,
+            height_max_m: self.height_max_m,
+            gap_min_m: self.gap_min_m,
+            gap_max_m: self.gap_max_m,
+            horizon_s: self.horizon_s,
+            finish_margin_m: self.finish_margin_m,
+            ..CourseConfig::default()
+        };
+        (dc, cc)
+    }
+}
+
+/// The start stance of every course: walk's first right touchdown after the warm-up.
+pub fn start_stance(gaits: &Arc<GaitSet>, dc: &DatasetConfig) -> anyhow::Result<Stance> {
+    let (tds, _) = ds::normal_touchdowns(gaits, 0, dc.warmup_s, dc.warmup_s + dc.sample_s, dc.dt_s);
+    let td = tds
+        .iter()
+        .find(|t| t.side == Side::Right)
+        .context("supervisor_eval: the walk produced no right touchdown after the warm-up")?;
+    Ok(Stance { body: td.body.shifted(-td.body.toe(Side::Right).0, 0.0), source: "walk".into(), gait: 0, steps_after_switch: 0 })
+}
+
+impl Stage for SupervisorEval {
+    const KIND: &'static str = "supervisor_eval";
+    const VERSION: u32 = 1;
+    const DOC: &'static str =
+        "random stair courses under single controllers, the EP and Laplace supervisors and an oracle (seed §2.2)";
+    type Params = SupervisorParams;
+    fn inputs() -> Vec<InputDecl> {
+        vec![InputDecl::many("models", "gpc_train model files (JSON), one per controller label and method")]
+    }
+    fn outputs(_: &SupervisorParams) -> Vec<OutputDecl> {
+        vec![OutputDecl::dataset("courses", "courses.parquet", "one row per course and policy")]
+    }
+    fn check(p: &SupervisorParams) -> Result<(), ParamError> {
+        let bad = |key: &str, message: String| Err(ParamError { key: Some(key.to_string()), message });
+        if p.courses == 0 || p.stairs == 0 {
+            return bad("courses", "courses and stairs must be at least 1".into());
+        }
+        if !(p.gap_min_m > 0.0 && p.gap_min_m <= p.gap_max_m) {
+            return bad("gap_min_m", format!("expected 0 < gap_min_m <= gap_max_m, got {} and {}", p.gap_min_m, p.gap_max_m));
+        }
+        if !(p.height_min_m >= 0.0 && p.height_min_m <= p.height_max_m) {
+            return bad("height_min_m", format!("expected 0 <= height_min_m <= height_max_m, got {} and {}", p.height_min_m, p.height_max_m));
+        }
+        if !(p.dt_s > 0.0 && p.dt_s <= 0.002) {
+            return bad("dt_s", format!("expected 0 < dt_s <= 0.002 s, got {}", p.dt_s));
+        }
+        Ok(())
+    }
+    fn run(p: &SupervisorParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
+        let gaits = Arc::new(GaitSet::builtin());
+        let (dc, cc) = p.configs();
+        let mut models = Vec::new();
+        for path in ctx.input_list("models") {
+            models.push((path.display().to_string(), load_classifier(path)?));
+        }
+        let mut policies: Vec<(String, Policy)> =
+            (0..gaits.gaits.len()).map(|g| (gaits.gaits[g].name.clone(), Policy::Single(g))).collect();
+        policies.extend(classifier_policies(models, &gaits)?);
+        policies.push(("oracle".into(), Policy::Oracle));
+
+        let reference = Reference::build(&gaits, &dc);
+        let start = start_stance(&gaits, &dc)?;
+        let courses: Vec<_> =
+            (0..p.courses).map(|c| random_course(&cc, derive_seed(ctx.seed, &format!("supervisor_eval/course{c}")))).collect();
+        let pb = ctx.progress((courses.len() * policies.len()) as u64, "courses");
+        let inc = || pb.inc(1);
+        let results = evaluate(&gaits, &reference, &dc, &cc, &start, &courses, &policies, &inc);
+        pb.finish_and_clear();
+
+        let mut m = Metrics::new();
+        let mut table = CourseTable::default();
+        for ((name, _), res) in policies.iter().zip(&results) {
+            let n = res.len().max(1) as f64;
+            m.insert(format!("completion_rate_{name}"), res.iter().filter(|r| r.completed).count() as f64 / n);
+            m.insert(format!("mean_stairs_{name}"), res.iter().map(|r| r.stairs_climbed as f64).sum::<f64>() / n);
+            m.insert(format!("falls_{name}"), res.iter().filter(|r| r.fell).count() as f64);
+            for (c, r) in res.iter().enumerate() {
+                table.push(c, name, &courses[c], r);
+            }
+        }
+        let table = table.into_table();
+        data::write_parquet(ctx.output("courses")?, &table, &ctx.file_meta()).context("writing the course results")?;
+        Ok(m)
+    }
+}
+
+/// Per-course results, one row per (course, policy).
+#[derive(Default)]
+struct CourseTable {
+    course: Vec<i64>,
+    policy: Vec<String>,
+    stairs: Vec<String>,
+    climbed: Vec<i64>,
+    completed: Vec<bool>,
+    fell: Vec<bool>,
+    time_s: Vec<f64>,
+    distance_m: Vec<f64>,
+    switches: Vec<i64>,
+    choices: [Vec<i64>; 3],
+}
+
+impl CourseTable {
+    fn push(&mut self, c: usize, policy: &str, course: &crate::sim::biped::Terrain, r: &CourseResult) {
+        self.course.push(c as i64);
+        self.policy.push(policy.to_string());
+        self.stairs.push(course.stairs.iter().map(|s| format!("{:.3}@{:.3}", s.h, s.x)).collect::<Vec<_>>().join(" "));
+        self.climbed.push(r.stairs_climbed as i64);
+        self.completed.push(r.completed);
+        self.fell.push(r.fell);
+        self.time_s.push(r.time_s);
+        self.distance_m.push(r.distance_m);
+        self.switches.push(r.switches as i64);
+        for g in 0..3 {
+            self.choices[g].push(r.choices[g] as i64);
+        }
+    }
+
+    fn into_table(self) -> Table {
+        let [w, s, h] = self.choices;
+        Table::new()
+            .i64("meta_course", "", self.course)
+            .str("policy", self.policy)
+            .str("meta_stairs", self.stairs)
+            .i64("stairs_climbed", "stairs", self.climbed)
+            .bool("completed", self.completed)
+            .bool("fell", self.fell)
+            .f64("time_s", "s", self.time_s)
+            .f64("distance_m", "m", self.distance_m)
+            .i64("switches", "touchdowns", self.switches)
+            .i64("touchdowns_walk", "touchdowns", w)
+            .i64("touchdowns_slow_walk", "touchdowns", s)
+            .i64("touchdowns_high_step", "touchdowns", h)
+    }
+}

@@ -1,0 +1,96 @@
+//! The supervisor's logic with hand-written classifiers (thresholds on the
+//! stair height), independent of the GP classifiers.
+
+use std::sync::Arc;
+
+use gaitlab::sim::biped::dataset::{DatasetConfig, Reference};
+use gaitlab::sim::biped::supervisor::{run_course, Bound, Classifier, CourseConfig, Policy};
+use gaitlab::sim::biped::{GaitSet, Stair, Terrain};
+use gaitlab::stages::supervisor_eval::{classifier_policies, start_stance};
+
+/// p = 1 when the next stair is lower than `max_h`, else 0.
+struct HeightRule {
+    label: String,
+    max_h: f64,
+    features: Vec<String>,
+}
+
+impl HeightRule {
+    fn boxed(label: &str, max_h: f64) -> Box<dyn Classifier> {
+        Box::new(HeightRule { label: label.into(), max_h, features: vec!["stair_height_m".into(), "stair_distance_m".into()] })
+    }
+}
+
+impl Classifier for HeightRule {
+    fn label(&self) -> &str {
+        &self.label
+    }
+    fn method(&self) -> &str {
+        "rule"
+    }
+    fn features(&self) -> &[String] {
+        &self.features
+    }
+    fn p_success(&self, row: &[f64]) -> f64 {
+        if row[0] < self.max_h {
+            0.9
+        } else {
+            0.1
+        }
+    }
+}
+
+fn rules() -> Vec<Bound> {
+    vec![
+        Bound::new(HeightRule::boxed("success_walk", 0.05)).unwrap(),
+        Bound::new(HeightRule::boxed("success_slow_walk", 0.10)).unwrap(),
+        Bound::new(HeightRule::boxed("success_high_step", 1.0)).unwrap(),
+    ]
+}
+
+#[test]
+fn the_supervisor_picks_high_step_before_a_high_stair_and_walk_after() {
+    let gaits = Arc::new(GaitSet::builtin());
+    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
+    let cc = CourseConfig { horizon_s: 12.0, ..CourseConfig::default() };
+    let reference = Reference::build(&gaits, &dc);
+    let start = start_stance(&gaits, &dc).unwrap();
+    let course = Terrain::with_stairs(vec![Stair { x: 2.0, h: 0.2 }]);
+    let sup = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Classifiers(rules()));
+    // A 20 cm stair ahead: only the high step is predicted to succeed; past
+    // it the stand-in stair is low (3 cm), so walk takes over.
+    assert!(sup.choices[2] > 0, "{sup:?}");
+    assert!(sup.choices[0] > 0, "{sup:?}");
+    assert_eq!(sup.choices[1], 0, "{sup:?}");
+    assert!(sup.switches >= 2, "{sup:?}");
+    // Deterministic.
+    let again = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Classifiers(rules()));
+    assert_eq!(sup, again);
+    // A single controller never switches.
+    let walk = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Single(0));
+    assert_eq!(walk.switches, 0);
+    assert_eq!(walk.choices[1] + walk.choices[2], 0);
+}
+
+#[test]
+fn classifier_sets_are_grouped_by_method_and_checked() {
+    let gaits = GaitSet::builtin();
+    let all = vec![
+        ("a.json".to_string(), HeightRule::boxed("success_high_step", 1.0)),
+        ("b.json".to_string(), HeightRule::boxed("success_walk", 0.05)),
+        ("c.json".to_string(), HeightRule::boxed("success_slow_walk", 0.1)),
+    ];
+    let p = classifier_policies(all, &gaits).unwrap();
+    assert_eq!(p.len(), 1);
+    assert_eq!(p[0].0, "rule");
+    match &p[0].1 {
+        Policy::Classifiers(b) => assert_eq!(b[0].classifier.label(), "success_walk"),
+        _ => panic!("expected classifiers"),
+    }
+    let partial = vec![("b.json".to_string(), HeightRule::boxed("success_walk", 0.05))];
+    let e = classifier_policies(partial, &gaits).err().unwrap().to_string();
+    assert!(e.contains("success_slow_walk") && e.contains("rule"), "{e}");
+    let bad = vec![("x.json".to_string(), HeightRule::boxed("success_run", 0.05))];
+    let e = format!("{:#}", classifier_policies(bad, &gaits).err().unwrap());
+    assert!(e.contains("x.json") && e.contains("success_run"), "{e}");
+}
