@@ -74,31 +74,32 @@ fn high_step_climbs_a_20cm_stair() {
 fn mirrored_stance_gives_mirrored_motion() {
     let gs = gaits();
     let b = Coords::simbicon_start().to_body();
-    let mut a = Episode::new(gs.clone(), Terrain::flat(), &b, Fsm { gait: 0, state: START_FSM_STATE });
-    let mut m = Episode::new(gs, Terrain::flat(), &b.swapped(), Fsm { gait: 0, state: (START_FSM_STATE + 2) % 4 });
-    // Solver order differs between the two worlds, so allow touchdowns a
-    // step or two apart; the motion must stay mirrored.
-    let (mut both, mut apart, mut out_of_phase) = (0, 0, 0);
-    for _ in 0..1500 {
-        match (a.step(), m.step()) {
-            (StepEvent::Touchdown(sa), StepEvent::Touchdown(sm)) => {
-                assert_eq!(sa, sm.other());
-                both += 1;
-            }
-            (StepEvent::Touchdown(_), _) | (_, StepEvent::Touchdown(_)) => apart += 1,
-            _ => {}
+    let mut a = Episode::new(gs.clone(), Terrain::flat(), &b, Fsm { gait: 1, state: START_FSM_STATE });
+    let mut m = Episode::new(gs, Terrain::flat(), &b.swapped(), Fsm { gait: 1, state: (START_FSM_STATE + 2) % 4 });
+    // Slow walk. The bodies sit in the same rapier order in both worlds, so
+    // the Gauss-Seidel solver (4 iterations) sees the legs in the opposite
+    // order: the mirror is exact in the controller (unit test in gait.rs) and
+    // approximate in the physics (mm over the first steps). Touchdowns are
+    // grazing contacts, so a touchdown a few steps apart later amplifies
+    // that to cm: compare the first three touchdowns (0.7 s).
+    let (mut ta, mut tm) = (Vec::new(), Vec::new());
+    for _ in 0..800 {
+        if let StepEvent::Touchdown(s) = a.step() {
+            ta.push((a.time, s, a.hip().0));
         }
-        if a.fsm.state != (m.fsm.state + 2) % 4 {
-            out_of_phase += 1;
+        if let StepEvent::Touchdown(s) = m.step() {
+            tm.push((m.time, s.other(), m.hip().0));
         }
     }
-    assert!(both + apart / 2 >= 2, "too few touchdowns: {both} together, {apart} apart");
-    assert!(out_of_phase <= 10, "FSMs out of phase for {out_of_phase} steps");
+    assert!(ta.len() >= 3, "{ta:?}");
+    assert_eq!(ta.len(), tm.len(), "{ta:?} vs {tm:?}");
+    for (x, y) in ta.iter().zip(&tm) {
+        assert_eq!(x.1, y.1, "{ta:?} vs {tm:?}");
+        assert!((x.0 - y.0).abs() < 0.01, "{ta:?} vs {tm:?}");
+        assert!((x.2 - y.2).abs() < 0.01, "hip x at touchdowns: {ta:?} vs {tm:?}");
+    }
     let (ba, bm) = (a.body().swapped(), m.body());
-    for i in 0..7 {
-        assert!((ba.links[i].x - bm.links[i].x).abs() < 0.01, "link {i} x {} vs {}", ba.links[i].x, bm.links[i].x);
-        assert!((ba.links[i].angle - bm.links[i].angle).abs() < 0.02, "link {i} angle");
-    }
+    assert!((ba.links[0].angle - bm.links[0].angle).abs() < 0.05, "torso");
 }
 
 #[test]
@@ -121,31 +122,46 @@ fn same_start_gives_the_same_trajectory_and_clones_continue_identically() {
     assert!(a.body() != b.body());
 }
 
+/// Angular momentum about the whole-body COM (kg m²/s).
+fn angular_momentum(b: &gaitlab::sim::biped::BodyState) -> f64 {
+    use gaitlab::sim::biped::model::{INERTIA, MASS};
+    let (cx, cy, vx, vy) = b.com();
+    b.links
+        .iter()
+        .enumerate()
+        .map(|(i, l)| INERTIA[i] * l.omega + MASS[i] * ((l.x - cx) * (l.vy - vy) - (l.y - cy) * (l.vx - vx)))
+        .sum()
+}
+
 #[test]
-fn passive_free_fall_conserves_energy_and_shape() {
-    // All links share one angular velocity and the COM-consistent linear
-    // velocities of a rigid rotation, high above the ground: gravity is
-    // uniform, so the body stays rigid and KE + PE is conserved.
+fn passive_free_fall_conserves_energy_and_momentum() {
+    // High above the ground with no control: joint constraints do no work,
+    // so KE + PE is conserved; gravity exerts no torque about the COM, so the
+    // angular momentum about it is conserved; the COM falls on a parabola.
     let mut c = Coords::simbicon_start();
     c.hip.1 += 10.0;
-    c.torso.1 = 0.8;
     for j in c.joints.iter_mut() {
-        j.1 = 0.0;
+        j.1 *= 0.3;
     }
     let b0 = c.to_body();
     let mut ep = Episode::new(gaits(), Terrain::flat(), &b0, Fsm { gait: 0, state: 0 });
     ep.passive = true;
     let e0 = b0.kinetic_energy() + b0.potential_energy();
-    for _ in 0..500 {
+    let l0 = angular_momentum(&b0);
+    let steps = 300;
+    for _ in 0..steps {
         assert_eq!(ep.step(), StepEvent::None);
     }
     let b1 = ep.body();
+    let t = steps as f64 * DT;
     let e1 = b1.kinetic_energy() + b1.potential_energy();
-    assert!((e1 - e0).abs() / e0.abs() < 0.01, "energy {e0} -> {e1}");
-    for j in 0..6 {
-        assert!((b1.joint(j).0 - b0.joint(j).0).abs() < 2e-3, "joint {j} moved");
-    }
-    // And it fell about ½ g t² = 1.226 m.
-    let dy = b1.com().1 - b0.com().1 - b0.com().3 * 0.5;
-    assert!((dy + 0.5 * 9.81 * 0.25).abs() < 0.02, "fell {dy}");
+    let ke0 = b0.kinetic_energy();
+    assert!((e1 - e0).abs() < 0.02 * ke0, "energy {e0} -> {e1} (kinetic {ke0})");
+    let l1 = angular_momentum(&b1);
+    assert!((l1 - l0).abs() < 0.02 * l0.abs().max(1.0), "angular momentum {l0} -> {l1}");
+    let (c0, c1) = (b0.com(), b1.com());
+    assert!((c1.0 - c0.0 - c0.2 * t).abs() < 0.005, "com x");
+    assert!((c1.1 - c0.1 - c0.3 * t + 0.5 * 9.81 * t * t).abs() < 0.005, "com y");
+    // The legs did move relative to each other (this is not a rigid body).
+    assert!((b1.joint(4).0 - b0.joint(4).0).abs() > 0.05);
 }

@@ -28,10 +28,11 @@ use super::gait::{Fsm, GaitSet};
 use super::model::{BodyState, Coords, Side, LINKS, LINK_NAMES};
 use super::terrain::Terrain;
 
-/// FSM state the SIMBICON start state is entered in. The start pose has the
-/// left foot just planted ahead (its knee extending, left ankle 4 cm ahead
-/// of the hip), so it is the beginning of a left stance: state 2.
-pub const START_FSM_STATE: u8 = 2;
+/// FSM state the SIMBICON start state is entered in. In the start pose the
+/// right leg trails and rotates back at ≈ −v/L (a stance leg), while the left
+/// leg swings back at 3 rad/s with its foot at the ground 4 cm ahead of the
+/// hip (a swing leg landing): the end of a right stance, state 1.
+pub const START_FSM_STATE: u8 = 1;
 
 /// Length of the extended state.
 pub const N_FEATURES: usize = 19;
@@ -441,11 +442,52 @@ mod explore {
     #[test]
     #[ignore]
     fn explore_gaits() {
-        let gaits = Arc::new(GaitSet::builtin());
+        let extra = r#"
+[[gait]]
+name = "simbicon_walk"
+dt = 0.3
+state0 = { cd = 0.0, cv = 0.2, torso = 0.0, swing_hip = 0.4, swing_knee = -1.1, swing_ankle = 0.2, stance_knee = -0.05, stance_ankle = 0.2 }
+state1 = { cd = 2.2, cv = 0.0, torso = 0.0, swing_hip = -0.7, swing_knee = -0.05, swing_ankle = 0.2, stance_knee = -0.1, stance_ankle = 0.2 }
+[[gait]]
+name = "simbicon_high"
+dt = 0.3
+state0 = { cd = 0.0, cv = 0.2, torso = 0.0, swing_hip = 1.0, swing_knee = -2.4, swing_ankle = 0.2, stance_knee = -0.05, stance_ankle = 0.2 }
+state1 = { cd = 2.0, cv = 0.0, torso = 0.0, swing_hip = -0.7, swing_knee = -0.05, swing_ankle = 0.2, stance_knee = -0.1, stance_ankle = 0.2 }
+"#;
+        let mut gs = GaitSet::builtin();
+        gs.gaits.extend(GaitSet::parse(extra, "extra").unwrap().gaits);
+        let gaits = Arc::new(gs);
         for g in 0..3 {
-            for s in [0u8, 2] {
+            for s in [1u8, 3] {
                 eprintln!("{}", speed_run(&gaits, g, s, 30.0));
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod trace {
+    use super::*;
+    use crate::sim::biped::episode::Episode;
+    #[test]
+    #[ignore]
+    fn trace_walk() {
+        let gaits = Arc::new(GaitSet::builtin());
+        let g: usize = std::env::var("G").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+        let st: u8 = std::env::var("S").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
+        let mut ep = Episode::new(gaits.clone(), Terrain::flat(), &Coords::simbicon_start().to_body(), Fsm { gait: g, state: st });
+        for k in 0..3000 {
+            let ev = ep.step();
+            if k % 50 == 0 || !matches!(ev, StepEvent::None) {
+                let b = ep.body();
+                let (h, hv) = b.hip();
+                eprintln!(
+                    "t={:.3} st={} ev={:?} hip=({:.3},{:.3}) v=({:.2},{:.2}) torso={:.3} rth={:.2} lth={:.2} rk={:.2} lk={:.2} feet={:?} rhy={:.3} lhy={:.3}",
+                    ep.time, ep.fsm.state, ev, h.0, h.1, hv.0, hv.1, b.links[0].angle, b.links[1].angle, b.links[4].angle,
+                    b.joint(1).0, b.joint(4).0, ep.foot_contact, b.heel(Side::Right).1, b.heel(Side::Left).1
+                );
+            }
+            if ep.fallen.is_some() { break; }
         }
     }
 }

@@ -178,7 +178,7 @@ mod tests {
         let g = GaitSet::builtin();
         let names: Vec<&str> = g.gaits.iter().map(|g| g.name.as_str()).collect();
         assert_eq!(names, ["walk", "slow_walk", "high_step"]);
-        assert_eq!(g.gaits[2].state0.swing_knee, -2.260);
+        assert_eq!(g.gaits[2].state0.swing_knee, -2.270);
         assert!(g.index("run").is_err());
     }
 
@@ -186,7 +186,7 @@ mod tests {
     fn bad_gait_file_names_the_problem() {
         let e = GaitSet::parse("[[gait]]\nname = \"x\"\ndt = -1\n", "g.toml").unwrap_err().to_string();
         assert!(e.contains("g.toml"), "{e}");
-        let bad = GAITS_TOML.replace("dt = 0.264", "dt = -0.1");
+        let bad = GAITS_TOML.replace("dt = 0.252", "dt = -0.1");
         let e = GaitSet::parse(&bad, "g.toml").unwrap_err().to_string();
         assert!(e.contains("walk") && e.contains("dt"), "{e}");
     }

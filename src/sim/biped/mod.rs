@@ -20,6 +20,7 @@ pub mod gait;
 pub mod model;
 pub mod supervisor;
 pub mod terrain;
+pub mod tune;
 
 pub use episode::{Episode, FallReason, StepEvent};
 pub use gait::{Fsm, Gait, GaitSet};

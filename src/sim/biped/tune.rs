@@ -1,0 +1,160 @@
+//! Gait tuning by a seeded (1+λ) random search (the method the spec's tuned
+//! rows came from). The prototype's rows did not reproduce in this
+//! implementation (spec: "they are sensitive"), so the shipped gait file was
+//! re-tuned with [`tune`] from those rows; see `pipelines/gaits.toml`.
+
+use std::sync::Arc;
+
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+
+use super::dataset::{run_with, START_FSM_STATE};
+use super::episode::Episode;
+use super::gait::{Gait, GaitSet, StateParams};
+use super::model::Coords;
+use super::terrain::{Stair, Terrain};
+use super::Fsm;
+
+fn sp_vec(p: &StateParams) -> [f64; 8] {
+    [p.cd, p.cv, p.torso, p.swing_hip, p.swing_knee, p.swing_ankle, p.stance_knee, p.stance_ankle]
+}
+
+fn sp_from(v: &[f64]) -> StateParams {
+    StateParams {
+        cd: v[0],
+        cv: v[1],
+        torso: v[2],
+        swing_hip: v[3],
+        swing_knee: v[4],
+        swing_ankle: v[5],
+        stance_knee: v[6],
+        stance_ankle: v[7],
+    }
+}
+
+/// The 17 tunable numbers: dt, then state 0 and state 1 parameters.
+pub fn to_vec(g: &Gait) -> Vec<f64> {
+    let mut v = vec![g.dt];
+    v.extend(sp_vec(&g.state0));
+    v.extend(sp_vec(&g.state1));
+    v
+}
+
+pub fn from_vec(name: &str, v: &[f64]) -> Gait {
+    let r3 = |x: f64| (x * 1000.0).round() / 1000.0;
+    let v: Vec<f64> = v.iter().map(|&x| r3(x)).collect();
+    Gait { name: name.to_string(), dt: v[0].clamp(0.15, 0.5), state0: sp_from(&v[1..9]), state1: sp_from(&v[9..17]) }
+}
+
+/// What a candidate gait is scored on.
+#[derive(Debug, Clone)]
+pub struct Objective {
+    pub target_speed: f64,
+    pub seconds: f64,
+    /// Stairs on the course (none for a flat run).
+    pub stairs: Vec<Stair>,
+}
+
+/// Score: survival time, plus a speed term once it survives, plus 5 per stair climbed.
+pub fn score(g: &Gait, obj: &Objective) -> f64 {
+    let gaits = Arc::new(GaitSet { gaits: vec![g.clone()] });
+    let terrain = Terrain::with_stairs(obj.stairs.clone());
+    let mut ep = Episode::new(gaits, terrain.clone(), &Coords::simbicon_start().to_body(), Fsm { gait: 0, state: START_FSM_STATE });
+    let t_speed = obj.seconds * 0.4;
+    let mut x0 = None;
+    let fall = run_with(&mut ep, obj.seconds, |e, _| {
+        if x0.is_none() && e.time >= t_speed {
+            x0 = Some((e.time, e.hip().0));
+        }
+        None
+    });
+    let x = ep.hip().0;
+    let climbed = terrain.stairs.iter().filter(|s| x > s.x + 0.3).count() as f64;
+    let mut s = ep.time + 5.0 * climbed;
+    if fall.is_none() {
+        if let Some((t0, xa)) = x0 {
+            let v = (x - xa) / (ep.time - t0);
+            s += 10.0 - 10.0 * (v - obj.target_speed).abs();
+        }
+    }
+    s
+}
+
+/// (1+λ) search from `start`: λ Gaussian mutants (σ = `sigma` on every number) per
+/// iteration, the best replaces the parent when it scores at least as well.
+pub fn tune(start: &Gait, obj: &Objective, iterations: usize, lambda: usize, sigma: f64, seed: u64) -> (Gait, f64) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, 1.0).expect("unit normal");
+    let mut best = start.clone();
+    let mut best_s = score(&best, obj);
+    for _ in 0..iterations {
+        let base = to_vec(&best);
+        let mutants: Vec<Gait> = (0..lambda)
+            .map(|_| {
+                let v: Vec<f64> = base
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &x)| x + normal.sample(&mut rng) * if i == 0 { sigma * 0.2 } else { sigma })
+                    .collect();
+                from_vec(&start.name, &v)
+            })
+            .collect();
+        let scores: Vec<f64> = mutants.par_iter().map(|m| score(m, obj)).collect();
+        for (m, s) in mutants.into_iter().zip(scores) {
+            if s >= best_s {
+                best = m;
+                best_s = s;
+            }
+        }
+    }
+    (best, best_s)
+}
+
+/// TOML rows for a gait file.
+pub fn to_toml(g: &Gait) -> String {
+    let sp = |p: &StateParams| {
+        format!(
+            "{{ cd = {:.3}, cv = {:.3}, torso = {:.3}, swing_hip = {:.3}, swing_knee = {:.3}, swing_ankle = {:.3}, stance_knee = {:.3}, stance_ankle = {:.3} }}",
+            p.cd, p.cv, p.torso, p.swing_hip, p.swing_knee, p.swing_ankle, p.stance_knee, p.stance_ankle
+        )
+    };
+    format!("[[gait]]\nname = \"{}\"\ndt = {:.3}\nstate0 = {}\nstate1 = {}\n", g.name, g.dt, sp(&g.state0), sp(&g.state1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vector_round_trip() {
+        let g = GaitSet::builtin().gaits[2].clone();
+        assert_eq!(from_vec(&g.name, &to_vec(&g)), g);
+        let t = to_toml(&g);
+        let back = GaitSet::parse(&t, "t").unwrap();
+        assert_eq!(back.gaits[0], g);
+    }
+
+    /// Runs the search that produced `pipelines/gaits.toml` (slow: run with
+    /// `TUNE=walk|slow_walk|high_step cargo test --release --lib tune_gait -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn tune_gait() {
+        let which = std::env::var("TUNE").unwrap_or_else(|_| "walk".into());
+        let iters: usize = std::env::var("ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(150);
+        let secs: f64 = std::env::var("SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(20.0);
+        let gs = GaitSet::builtin();
+        let g = &gs.gaits[gs.index(&which).unwrap()];
+        let obj = match which.as_str() {
+            "walk" => Objective { target_speed: 1.5, seconds: secs, stairs: vec![] },
+            "slow_walk" => Objective { target_speed: 1.0, seconds: secs, stairs: vec![] },
+            _ => Objective {
+                target_speed: 0.9,
+                seconds: 20.0,
+                stairs: vec![Stair { x: 7.0, h: 0.15 }, Stair { x: 10.0, h: 0.2 }, Stair { x: 13.5, h: 0.25 }],
+            },
+        };
+        let (best, s) = tune(g, &obj, iters, 4, 0.03, 2008);
+        eprintln!("score {s:.3}\n{}", to_toml(&best));
+    }
+}
