@@ -48,7 +48,7 @@ crate::stage_params! {
         /// The hip must pass the stair edge by this much to count as climbed.
         climb_margin_m: f64 = 0.3, unit "m";
         /// Largest L2 distance of a touchdown's 17-number gait descriptor to the controller's stable-gait set that counts as stable.
-        stable_threshold: f64 = 1.0, unit "mixed (rad, rad/s, m, m/s)";
+        stable_threshold: f64 = 3.0, unit "mixed (rad, rad/s, m, m/s)";
         /// Number of hive partitions (shard=K) of the output.
         shards: usize = 8, unit "shards";
     }

@@ -49,7 +49,7 @@ crate::stage_params! {
         /// Climb margin past a stair edge (as in stairs_dataset).
         climb_margin_m: f64 = 0.3, unit "m";
         /// Stable-gait distance threshold used by the oracle (as in stairs_dataset).
-        stable_threshold: f64 = 1.0, unit "mixed";
+        stable_threshold: f64 = 3.0, unit "mixed";
     }
 }
 

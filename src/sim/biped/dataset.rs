@@ -129,7 +129,7 @@ impl Default for DatasetConfig {
             sample_s: 10.0,
             switch_steps: 3,
             climb_margin_m: 0.3,
-            stable_threshold: 1.0,
+            stable_threshold: 3.0,
             dt_s: super::episode::DT,
         }
     }
@@ -488,6 +488,60 @@ mod trace {
                 );
             }
             if ep.fallen.is_some() { break; }
+        }
+    }
+}
+
+#[cfg(test)]
+mod calibrate {
+    use super::*;
+    use rayon::prelude::*;
+
+    /// Prints stable-gait distances of normal execution and of stair trials
+    /// (with no success cut-off) to choose `stable_threshold`.
+    #[test]
+    #[ignore]
+    fn calibrate_threshold() {
+        let gaits = Arc::new(GaitSet::builtin());
+        let cfg = DatasetConfig { stances: 9, distances: 5, heights: 4, stable_threshold: -1.0, ..DatasetConfig::default() };
+        let reference = Reference::build(&gaits, &cfg);
+        for g in 0..3 {
+            let (tds, _) = normal_touchdowns(&gaits, g, 20.0, 30.0, cfg.dt_s);
+            let d: Vec<f64> = tds.iter().map(|t| reference.distance(g, &descriptor(&t.body, t.ground_y))).collect();
+            let mx = d.iter().cloned().fold(0.0, f64::max);
+            eprintln!("gait {g}: {} ref states, later normal touchdowns max dist {mx:.3}", reference.sets[g].len());
+            for h in 0..3 {
+                let cross: Vec<f64> = reference.sets[h].iter().map(|r| reference.distance(g, r)).collect();
+                let mean = cross.iter().sum::<f64>() / cross.len() as f64;
+                eprintln!("   states of gait {h} -> gait {g} set: mean {mean:.3}");
+            }
+        }
+        let st = stances(&gaits, &cfg, 1);
+        let dist = cfg.distance_grid();
+        let hgt = cfg.height_grid();
+        let (nd, nh) = (dist.len(), hgt.len());
+        let mut jobs = Vec::new();
+        for s in 0..st.len() {
+            for i in 0..nd {
+                for j in 0..nh {
+                    for g in 0..3 {
+                        jobs.push((s, i, j, g));
+                    }
+                }
+            }
+        }
+        let res: Vec<TrialResult> =
+            jobs.par_iter().map(|&(s, i, j, g)| stair_trial(&gaits, &reference, &cfg, &st[s].body, dist[i], hgt[j], g)).collect();
+        for g in 0..3 {
+            let r: Vec<&TrialResult> = jobs.iter().zip(&res).filter(|(j, _)| j.3 == g).map(|(_, r)| r).collect();
+            let climbed = r.iter().filter(|t| t.climbed).count();
+            let falls = r.iter().filter(|t| t.reason == Reason::Fall).count();
+            let mut line = format!("gait {g}: n={} climbed={climbed} falls={falls}", r.len());
+            for thr in [0.5, 1.0, 1.5, 2.0, 3.0, 5.0] {
+                let ok = r.iter().filter(|t| t.climbed && t.stable_distance <= thr).count();
+                line += &format!(" thr{thr}:{ok}");
+            }
+            eprintln!("{line}");
         }
     }
 }
