@@ -222,7 +222,9 @@ pub struct Reference {
 
 impl Reference {
     pub fn build(gaits: &Arc<GaitSet>, cfg: &DatasetConfig) -> Reference {
+        use rayon::prelude::*;
         let sets = (0..gaits.gaits.len())
+            .into_par_iter()
             .map(|g| {
                 let (tds, _) = normal_touchdowns(gaits, g, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
                 tds.iter().map(|t| descriptor(&t.body, t.ground_y)).collect()
@@ -264,47 +266,54 @@ fn normalised(b: &BodyState) -> BodyState {
 pub fn stances(gaits: &Arc<GaitSet>, cfg: &DatasetConfig, seed: u64) -> Vec<Stance> {
     let n = gaits.gaits.len();
     let names: Vec<&str> = gaits.gaits.iter().map(|g| g.name.as_str()).collect();
-    let mut pools: Vec<Vec<Stance>> = Vec::new();
-    for g in 0..n {
-        let (tds, _) = normal_touchdowns(gaits, g, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
-        pools.push(
-            tds.iter()
-                .filter(|t| t.side == Side::Right)
-                .map(|t| Stance { body: normalised(&t.body), source: names[g].to_string(), gait: g, steps_after_switch: 0 })
-                .collect(),
-        );
-    }
+    // Sources: each gait's normal execution, then each ordered switch a→b.
+    let mut sources: Vec<(usize, Option<usize>)> = (0..n).map(|g| (g, None)).collect();
     for a in 0..n {
         for b in 0..n {
-            if a == b {
-                continue;
+            if a != b {
+                sources.push((a, Some(b)));
             }
-            let mut ep = start_episode(gaits, a, cfg.dt_s);
-            let mut pool = Vec::new();
-            let mut switched = false;
-            let mut steps = 0;
-            let _ = run_with(&mut ep, cfg.warmup_s + 8.0, |_, td| {
-                if td.side != Side::Right || td.time_s < cfg.warmup_s {
-                    return None;
-                }
-                if !switched {
-                    switched = true;
-                    return Some(b);
-                }
-                steps += 1;
-                if steps <= cfg.switch_steps {
-                    pool.push(Stance {
-                        body: normalised(&td.body),
-                        source: format!("{}>{}", names[a], names[b]),
-                        gait: b,
-                        steps_after_switch: steps,
-                    });
-                }
-                None
-            });
-            pools.push(pool);
         }
     }
+    use rayon::prelude::*;
+    let mut pools: Vec<Vec<Stance>> = sources
+        .par_iter()
+        .map(|&(a, to)| match to {
+            None => {
+                let (tds, _) = normal_touchdowns(gaits, a, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
+                tds.iter()
+                    .filter(|t| t.side == Side::Right)
+                    .map(|t| Stance { body: normalised(&t.body), source: names[a].to_string(), gait: a, steps_after_switch: 0 })
+                    .collect()
+            }
+            Some(b) => {
+                let mut ep = start_episode(gaits, a, cfg.dt_s);
+                let mut pool = Vec::new();
+                let mut switched = false;
+                let mut steps = 0;
+                let _ = run_with(&mut ep, cfg.warmup_s + 8.0, |_, td| {
+                    if td.side != Side::Right || td.time_s < cfg.warmup_s {
+                        return None;
+                    }
+                    if !switched {
+                        switched = true;
+                        return Some(b);
+                    }
+                    steps += 1;
+                    if steps <= cfg.switch_steps {
+                        pool.push(Stance {
+                            body: normalised(&td.body),
+                            source: format!("{}>{}", names[a], names[b]),
+                            gait: b,
+                            steps_after_switch: steps,
+                        });
+                    }
+                    None
+                });
+                pool
+            }
+        })
+        .collect();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::with_capacity(cfg.stances);
     let mut src = 0;
