@@ -428,129 +428,52 @@ pub fn stair_trial(
 }
 
 #[cfg(test)]
-mod explore {
+mod tests {
     use super::*;
-    use crate::sim::biped::episode::Episode;
 
-    fn speed_run(gaits: &Arc<GaitSet>, g: usize, state: u8, secs: f64) -> String {
-        let mut ep = Episode::new(gaits.clone(), Terrain::flat(), &Coords::simbicon_start().to_body(), Fsm { gait: g, state });
-        let mut x10 = None;
-        let mut tds = 0;
-        let fall = run_with(&mut ep, secs, |e, _| {
-            tds += 1;
-            if x10.is_none() && e.time >= 10.0 {
-                x10 = Some((e.time, e.hip().0));
-            }
-            None
-        });
-        let (t, x) = (ep.time, ep.hip().0);
-        let v = x10.map(|(t0, x0)| (x - x0) / (t - t0)).unwrap_or(f64::NAN);
-        format!("gait {g} state {state}: t={t:.2} x={x:.2} fall={fall:?} tds={tds} v10-30={v:.3}")
-    }
-
+    /// The default `stable_threshold` (3.0) lies between the spread of a
+    /// controller's own later execution (touchdowns at 20–30 s against its
+    /// 10–20 s set) and the distance between controllers, so "close to the
+    /// stable gait" names one controller's gait. The slow walk wanders more
+    /// (up to ≈7 at paper settings), so only walk and high step are held to
+    /// the threshold; all three are held to the separation.
     #[test]
-    #[ignore]
-    fn explore_gaits() {
-        let extra = r#"
-[[gait]]
-name = "simbicon_walk"
-dt = 0.3
-state0 = { cd = 0.0, cv = 0.2, torso = 0.0, swing_hip = 0.4, swing_knee = -1.1, swing_ankle = 0.2, stance_knee = -0.05, stance_ankle = 0.2 }
-state1 = { cd = 2.2, cv = 0.0, torso = 0.0, swing_hip = -0.7, swing_knee = -0.05, swing_ankle = 0.2, stance_knee = -0.1, stance_ankle = 0.2 }
-[[gait]]
-name = "simbicon_high"
-dt = 0.3
-state0 = { cd = 0.0, cv = 0.2, torso = 0.0, swing_hip = 1.0, swing_knee = -2.4, swing_ankle = 0.2, stance_knee = -0.05, stance_ankle = 0.2 }
-state1 = { cd = 2.0, cv = 0.0, torso = 0.0, swing_hip = -0.7, swing_knee = -0.05, swing_ankle = 0.2, stance_knee = -0.1, stance_ankle = 0.2 }
-"#;
-        let mut gs = GaitSet::builtin();
-        gs.gaits.extend(GaitSet::parse(extra, "extra").unwrap().gaits);
-        let gaits = Arc::new(gs);
-        for g in 0..3 {
-            for s in [1u8, 3] {
-                eprintln!("{}", speed_run(&gaits, g, s, 30.0));
-            }
-        }
-    }
-}
-
-#[cfg(test)]
-mod trace {
-    use super::*;
-    use crate::sim::biped::episode::Episode;
-    #[test]
-    #[ignore]
-    fn trace_walk() {
+    fn stable_threshold_separates_the_gaits() {
         let gaits = Arc::new(GaitSet::builtin());
-        let g: usize = std::env::var("G").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
-        let st: u8 = std::env::var("S").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
-        let mut ep = Episode::new(gaits.clone(), Terrain::flat(), &Coords::simbicon_start().to_body(), Fsm { gait: g, state: st });
-        for k in 0..3000 {
-            let ev = ep.step();
-            if k % 50 == 0 || !matches!(ev, StepEvent::None) {
-                let b = ep.body();
-                let (h, hv) = b.hip();
-                eprintln!(
-                    "t={:.3} st={} ev={:?} hip=({:.3},{:.3}) v=({:.2},{:.2}) torso={:.3} rth={:.2} lth={:.2} rk={:.2} lk={:.2} feet={:?} rhy={:.3} lhy={:.3}",
-                    ep.time, ep.fsm.state, ev, h.0, h.1, hv.0, hv.1, b.links[0].angle, b.links[1].angle, b.links[4].angle,
-                    b.joint(1).0, b.joint(4).0, ep.foot_contact, b.heel(Side::Right).1, b.heel(Side::Left).1
-                );
-            }
-            if ep.fallen.is_some() { break; }
-        }
-    }
-}
-
-#[cfg(test)]
-mod calibrate {
-    use super::*;
-    use rayon::prelude::*;
-
-    /// Prints stable-gait distances of normal execution and of stair trials
-    /// (with no success cut-off) to choose `stable_threshold`.
-    #[test]
-    #[ignore]
-    fn calibrate_threshold() {
-        let gaits = Arc::new(GaitSet::builtin());
-        let cfg = DatasetConfig { stances: 9, distances: 5, heights: 4, stable_threshold: -1.0, ..DatasetConfig::default() };
+        let cfg = DatasetConfig::default();
         let reference = Reference::build(&gaits, &cfg);
         for g in 0..3 {
-            let (tds, _) = normal_touchdowns(&gaits, g, 20.0, 30.0, cfg.dt_s);
-            let d: Vec<f64> = tds.iter().map(|t| reference.distance(g, &descriptor(&t.body, t.ground_y))).collect();
-            let mx = d.iter().cloned().fold(0.0, f64::max);
-            eprintln!("gait {g}: {} ref states, later normal touchdowns max dist {mx:.3}", reference.sets[g].len());
+            assert!(reference.sets[g].len() >= 20, "gait {g}: {} touchdowns", reference.sets[g].len());
             for h in 0..3 {
-                let cross: Vec<f64> = reference.sets[h].iter().map(|r| reference.distance(g, r)).collect();
-                let mean = cross.iter().sum::<f64>() / cross.len() as f64;
-                eprintln!("   states of gait {h} -> gait {g} set: mean {mean:.3}");
-            }
-        }
-        let st = stances(&gaits, &cfg, 1);
-        let dist = cfg.distance_grid();
-        let hgt = cfg.height_grid();
-        let (nd, nh) = (dist.len(), hgt.len());
-        let mut jobs = Vec::new();
-        for s in 0..st.len() {
-            for i in 0..nd {
-                for j in 0..nh {
-                    for g in 0..3 {
-                        jobs.push((s, i, j, g));
-                    }
+                if h == g {
+                    continue;
                 }
+                let mean = reference.sets[h].iter().map(|r| reference.distance(g, r)).sum::<f64>() / reference.sets[h].len() as f64;
+                assert!(mean > cfg.stable_threshold, "gait {h} is on average {mean} from gait {g}'s set");
             }
         }
-        let res: Vec<TrialResult> =
-            jobs.par_iter().map(|&(s, i, j, g)| stair_trial(&gaits, &reference, &cfg, &st[s].body, dist[i], hgt[j], g)).collect();
-        for g in 0..3 {
-            let r: Vec<&TrialResult> = jobs.iter().zip(&res).filter(|(j, _)| j.3 == g).map(|(_, r)| r).collect();
-            let climbed = r.iter().filter(|t| t.climbed).count();
-            let falls = r.iter().filter(|t| t.reason == Reason::Fall).count();
-            let mut line = format!("gait {g}: n={} climbed={climbed} falls={falls}", r.len());
-            for thr in [0.5, 1.0, 1.5, 2.0, 3.0, 5.0] {
-                let ok = r.iter().filter(|t| t.climbed && t.stable_distance <= thr).count();
-                line += &format!(" thr{thr}:{ok}");
+        for g in [0, 2] {
+            let (tds, fall) = normal_touchdowns(&gaits, g, 20.0, 30.0, cfg.dt_s);
+            assert!(fall.is_none());
+            for t in &tds {
+                let d = reference.distance(g, &descriptor(&t.body, t.ground_y));
+                assert!(d <= cfg.stable_threshold * 1.15, "gait {g} at {:.2} s: {d}", t.time_s);
             }
-            eprintln!("{line}");
         }
+    }
+
+    #[test]
+    fn extended_state_layout_matches_the_names() {
+        assert_eq!(feature_names(), FEATURE_NAMES.map(String::from).to_vec());
+        let b = Coords::simbicon_start().to_body();
+        let x = extended_state(&b, 0.1, 0.7, 0.2);
+        assert_eq!(x[0], b.links[0].angle);
+        assert_eq!(x[8], b.links[1].omega);
+        assert!((x[14] - (b.com().1 - 0.1)).abs() < 1e-12);
+        assert_eq!((x[17], x[18]), (0.7, 0.2));
+        let c = DatasetConfig::default();
+        assert_eq!(c.distance_grid().len(), 20);
+        assert!((c.distance_grid()[19] - 2.5).abs() < 1e-12 && (c.height_grid()[0] - 0.03).abs() < 1e-12);
+        assert_eq!(c.rows(), 8000);
     }
 }
