@@ -94,3 +94,35 @@ fn classifier_sets_are_grouped_by_method_and_checked() {
     let e = format!("{:#}", classifier_policies(bad, &gaits).err().unwrap());
     assert!(e.contains("x.json") && e.contains("success_run"), "{e}");
 }
+
+/// The oracle against single controllers on a few random courses (slow:
+/// `cargo test --release --test biped_supervisor -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn oracle_climbs_at_least_as_far_as_the_walk_alone() {
+    use gaitlab::sim::biped::supervisor::random_course;
+    use gaitlab::stages::supervisor_eval::evaluate;
+    let gaits = Arc::new(GaitSet::builtin());
+    let dc = DatasetConfig::default();
+    let cc = CourseConfig { stairs: 4, horizon_s: 25.0, ..CourseConfig::default() };
+    let reference = Reference::build(&gaits, &dc);
+    let start = start_stance(&gaits, &dc).unwrap();
+    let n: usize = std::env::var("COURSES").ok().and_then(|s| s.parse().ok()).unwrap_or(4);
+    let courses: Vec<Terrain> = (0..n).map(|c| random_course(&cc, 100 + c as u64)).collect();
+    let policies: Vec<(String, Policy)> = vec![
+        ("walk".into(), Policy::Single(0)),
+        ("slow_walk".into(), Policy::Single(1)),
+        ("high_step".into(), Policy::Single(2)),
+        ("rule".into(), Policy::Classifiers(rules())),
+        ("oracle".into(), Policy::Oracle),
+    ];
+    let res = evaluate(&gaits, &reference, &dc, &cc, &start, &courses, &policies, &|| {});
+    for ((name, _), r) in policies.iter().zip(&res) {
+        let stairs: usize = r.iter().map(|c| c.stairs_climbed).sum();
+        let done = r.iter().filter(|c| c.completed).count();
+        let falls = r.iter().filter(|c| c.fell).count();
+        eprintln!("{name}: stairs {stairs}/{} completed {done}/{n} falls {falls}", n * cc.stairs);
+    }
+    let total = |i: usize| res[i].iter().map(|c| c.stairs_climbed).sum::<usize>();
+    assert!(total(4) >= total(0), "oracle {} < walk {}", total(4), total(0));
+}

@@ -261,3 +261,47 @@ impl Stage for StairsDataset {
         Ok(m)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stages::params::{Params, RawParams};
+
+    fn params(kv: &[(&str, toml::Value)]) -> Result<StairsParams, ParamError> {
+        let mut raw = RawParams::new();
+        for (k, v) in kv {
+            raw.insert(k.to_string(), v.clone());
+        }
+        let p = StairsParams::from_raw(&raw)?;
+        StairsDataset::check(&p)?;
+        Ok(p)
+    }
+
+    #[test]
+    fn defaults_are_paper_scale() {
+        let p = params(&[]).unwrap();
+        assert_eq!(p.config().rows(), 8000);
+        assert_eq!((p.horizon_s, p.dt_s), (5.0, 0.001));
+    }
+
+    #[test]
+    fn bad_params_name_the_parameter() {
+        let e = params(&[("distance_min_m", toml::Value::Float(3.0))]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("distance_min_m"));
+        assert!(e.message.contains("3") && e.message.contains("2.5"), "{}", e.message);
+        let e = params(&[("dt_s", toml::Value::Float(0.01))]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("dt_s"));
+        let e = params(&[("shards", toml::Value::Integer(0))]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("shards"));
+        let e = params(&[("stance", toml::Value::Integer(3))]).unwrap_err();
+        assert!(e.message.contains("stances"), "{}", e.message);
+    }
+
+    #[test]
+    fn feature_units_follow_the_suffix() {
+        let units: Vec<&str> = FEATURE_NAMES.iter().map(|n| feature_unit(n)).collect();
+        assert_eq!(units[0], "rad");
+        assert_eq!(units[7], "rad/s");
+        assert_eq!(&units[14..], &["m", "m/s", "m/s", "m", "m"]);
+    }
+}

@@ -276,3 +276,22 @@ impl CourseTable {
             .i64("touchdowns_high_step", "touchdowns", h)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loading_a_model_before_the_merge_says_so_and_names_the_file() {
+        let e = load_classifier(Path::new("models/gpc_walk_ep.json")).err().unwrap().to_string();
+        assert!(e.contains("models/gpc_walk_ep.json") && e.contains("merge"), "{e}");
+    }
+
+    #[test]
+    fn policies_are_reported_in_priority_order() {
+        assert_eq!(POLICIES, ["walk", "slow_walk", "high_step", "ep", "laplace", "oracle"]);
+        let g = GaitSet::builtin();
+        let names: Vec<&str> = g.gaits.iter().map(|g| g.name.as_str()).collect();
+        assert_eq!(&POLICIES[..3], names.as_slice());
+    }
+}

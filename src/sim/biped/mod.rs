@@ -5,8 +5,12 @@
 //! (controllers as data, the FSM and control law), [`terrain`] (ground and
 //! stairs), [`episode`] (the rapier world, stepping, touchdowns, falls;
 //! cloneable so an oracle can simulate ahead), [`dataset`] (the extended
-//! states and their labels, seed §4) and [`supervisor`] (choosing a
-//! controller at every touchdown, seed §2.2).
+//! states and their labels, seed §4), [`supervisor`] (choosing a
+//! controller at every touchdown, seed §2.2) and [`tune`] (the random search
+//! that produced the shipped gait file).
+//!
+//! The gaits are the spec's rows re-tuned in this implementation: the spec's
+//! prototype values did not walk here (see `pipelines/gaits.toml`).
 //!
 //! Simulation settings follow the prototype the gaits were tuned in
 //! (spec `biped.md`): 1 kHz, impulse joints, 4 solver iterations,
