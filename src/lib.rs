@@ -8,4 +8,5 @@
 pub mod data;
 pub mod gp;
 pub mod pipeline;
+pub mod sim;
 pub mod stages;

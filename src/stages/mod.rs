@@ -13,6 +13,8 @@ pub mod gpr_train;
 pub mod params;
 pub mod source;
 pub mod split;
+pub mod stairs_dataset;
+pub mod supervisor_eval;
 pub mod testing;
 
 use std::collections::BTreeMap;
@@ -158,6 +160,8 @@ pub fn kind<S: Stage>() -> Box<dyn DynStage> {
 pub fn registry() -> Vec<Box<dyn DynStage>> {
     vec![
         kind::<source::Source>(),
+        kind::<stairs_dataset::StairsDataset>(),
+        kind::<supervisor_eval::SupervisorEval>(),
         kind::<testing::Sleep>(),
         kind::<testing::Synth>(),
         kind::<testing::Scale>(),
