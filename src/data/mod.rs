@@ -130,7 +130,7 @@ pub fn write_parquet(path: &Path, table: &Table, meta: &FileMeta) -> Result<(), 
         };
         let mut field = Field::new(&c.name, dt, false);
         if !c.unit.is_empty() {
-            field = field.with_metadata([("unit".to_string(), c.unit.clone())].into_iter().collect());
+            field = field.with_metadata([("unit".to_string(), c.unit.clone())].into_iter().collect::<BTreeMap<String, String>>());
             units.insert(c.name.clone(), c.unit.clone());
         }
         fields.push(field);
@@ -253,7 +253,7 @@ pub fn column_f64(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<f64>, D
         .map_err(|e| DataError::Io { path: path.to_path_buf(), message: e.to_string() })?;
     let ca = s.f64().map_err(|e| DataError::Io { path: path.to_path_buf(), message: e.to_string() })?;
     let mut out = Vec::with_capacity(ca.len());
-    for (row, v) in ca.into_iter().enumerate() {
+    for (row, v) in ca.iter().enumerate() {
         match v {
             Some(x) if x.is_finite() => out.push(x),
             Some(x) => {
@@ -279,7 +279,7 @@ pub fn column_f64(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<f64>, D
 
 /// Names of the numeric (or boolean) columns of `df`, in table order.
 pub fn numeric_columns(df: &DataFrame) -> Vec<String> {
-    df.get_columns()
+    df.columns()
         .iter()
         .filter(|c| c.dtype().is_primitive_numeric() || matches!(c.dtype(), polars::prelude::DataType::Boolean))
         .map(|c| c.name().to_string())
