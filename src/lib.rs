@@ -7,4 +7,6 @@
 
 pub mod data;
 pub mod pipeline;
+pub mod rl;
+pub mod sim;
 pub mod stages;

@@ -1,0 +1,267 @@
+//! The actor-critic of seed 000 section V, run on a [`ModelEnv`].
+//!
+//! Per section k of an episode, with b = b(x(k)) the NGnet basis (eq. 16):
+//! 1. u(k) ~ π(·|x(k)) = N(μ, σ²) (eq. 22); the model env clamps it to the
+//!    task's action range and samples x(k+1) (eqs. 12–13) and r(k+1).
+//! 2. TD error δ = r + γ V(x(k+1)) − V(x(k)) (eq. 17), V(terminal) = 0.
+//! 3. Critic TD(0): v += α δ b(x(k)) (eq. 18).
+//! 4. Trace e ← η e + ∂ln π/∂w (eq. 21, η = γ so that eq. 19 holds), then
+//!    actor w += β δ e (eq. 20); the trace is reset at each episode start.
+
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use super::ngnet::{dot, NgNet};
+use super::policy::GaussianPolicy;
+use super::task::{ModelEnv, Task};
+use super::RlError;
+
+/// Learning settings (spec defaults in [`AcParams::for_task`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AcParams {
+    pub gamma: f64,
+    /// Critic learning rate α.
+    pub alpha: f64,
+    /// Actor learning rate β.
+    pub beta: f64,
+    pub sigma_max: f64,
+    pub episodes: usize,
+    pub sections: usize,
+    /// NGnet centres per state dimension.
+    pub grid: usize,
+    pub seed: u64,
+}
+
+impl AcParams {
+    pub fn for_task(task: Task) -> Self {
+        Self { gamma: task.default_gamma(), alpha: 0.2, beta: 0.02, sigma_max: 0.03, episodes: 1000, sections: 40, grid: 5, seed: 0 }
+    }
+}
+
+/// A learned policy, as `rl_train` writes it and the rollout and evaluation stages read it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyFile {
+    pub task: Task,
+    /// State columns the policy reads, in order.
+    pub state_names: Vec<String>,
+    pub net: NgNet,
+    pub policy: GaussianPolicy,
+    /// Critic weights v.
+    pub critic: Vec<f64>,
+    /// Action clamp (rad).
+    pub u_range: (f64, f64),
+    pub params: AcParams,
+}
+
+impl PolicyFile {
+    /// Picks this policy's state components out of a full task state.
+    pub fn select(&self, task_state: &[f64]) -> Vec<f64> {
+        let all = self.task.state_names();
+        self.state_names.iter().map(|n| all.iter().position(|a| a == n).map_or(0.0, |i| task_state[i])).collect()
+    }
+
+    /// The deterministic action: clamp(μ(x)), x a full task state.
+    pub fn mean_action(&self, task_state: &[f64]) -> f64 {
+        let b = self.net.basis(&self.select(task_state));
+        self.policy.mean(&b).clamp(self.u_range.0, self.u_range.1)
+    }
+
+    pub fn sigma(&self, task_state: &[f64]) -> f64 {
+        self.policy.sigma(&self.net.basis(&self.select(task_state)))
+    }
+
+    /// Checks names and sizes after deserialising a file.
+    pub fn validate(&self) -> Result<(), RlError> {
+        let n = self.net.len();
+        if self.net.dims() != self.state_names.len() || self.net.hi.len() != self.net.lo.len() {
+            return Err(RlError::Policy(format!("ngnet has {} dimensions, state_names {}", self.net.dims(), self.state_names.len())));
+        }
+        if self.policy.w_mu.len() != n || self.policy.w_sigma.len() != n || self.critic.len() != n {
+            return Err(RlError::Policy(format!("weights have lengths {}/{}/{}, expected {n}", self.policy.w_mu.len(), self.policy.w_sigma.len(), self.critic.len())));
+        }
+        let known = self.task.state_names();
+        if let Some(bad) = self.state_names.iter().find(|s| !known.contains(s)) {
+            return Err(RlError::Policy(format!("state `{bad}` is not a {} state column ({})", self.task.name(), known.join(", "))));
+        }
+        Ok(())
+    }
+}
+
+/// One episode of the learning curve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeStat {
+    pub episode: usize,
+    /// Σ r over the episode.
+    pub ret: f64,
+    /// Σ γ^k r.
+    pub discounted: f64,
+    pub sections: usize,
+    pub terminated: bool,
+    /// Mean |δ| over the episode.
+    pub mean_abs_td: f64,
+}
+
+/// TD(0) critic update (eq. 18) for one transition; returns δ (eq. 17).
+pub fn td0_update(v: &mut [f64], b: &[f64], r: f64, b_next: Option<&[f64]>, gamma: f64, alpha: f64) -> f64 {
+    let v_next = b_next.map_or(0.0, |bn| dot(v, bn));
+    let delta = r + gamma * v_next - dot(v, b);
+    for (vi, bi) in v.iter_mut().zip(b) {
+        *vi += alpha * delta * bi;
+    }
+    delta
+}
+
+/// Trains on `env`; episodes start from rows of `starts` (policy-state order)
+/// drawn uniformly. Calls `tick` once per episode.
+pub fn train(env: &ModelEnv, starts: &[Vec<f64>], p: &AcParams, mut tick: impl FnMut(usize)) -> Result<(PolicyFile, Vec<EpisodeStat>), RlError> {
+    if starts.is_empty() {
+        return Err(RlError::Starts("no start states".into()));
+    }
+    let dims = env.state_names.len();
+    if let Some(bad) = starts.iter().position(|s| s.len() != dims) {
+        return Err(RlError::Starts(format!("row {bad} has {} components, expected {dims}", starts[bad].len())));
+    }
+    let (lo, hi): (Vec<f64>, Vec<f64>) = (0..dims)
+        .map(|d| starts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), s| (l.min(s[d]), h.max(s[d]))))
+        .unzip();
+    let net = NgNet::new(lo, hi, p.grid);
+    let n = net.len();
+    let mut v = vec![0.0; n];
+    let mut pol = GaussianPolicy::new(n, p.sigma_max);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
+    let mut curve = Vec::with_capacity(p.episodes);
+    for ep in 0..p.episodes {
+        let mut x = starts[rng.random_range(0..starts.len())].clone();
+        let mut e_mu = vec![0.0; n];
+        let mut e_sigma = vec![0.0; n];
+        let (mut ret, mut disc, mut g, mut td_sum) = (0.0, 0.0, 1.0, 0.0);
+        let mut k = 0;
+        let mut terminated = false;
+        while k < p.sections {
+            let b = net.basis(&x);
+            let (mu, sigma) = (pol.mean(&b), pol.sigma(&b));
+            let eps: f64 = StandardNormal.sample(&mut rng);
+            let u = mu + sigma * eps;
+            let (x_next, r, done) = env.step(&x, u, &mut rng);
+            let b_next = if done { None } else { Some(net.basis(&x_next)) };
+            let (g_mu, g_sigma) = pol.score(&b, u);
+            for i in 0..n {
+                e_mu[i] = p.gamma * e_mu[i] + g_mu[i];
+                e_sigma[i] = p.gamma * e_sigma[i] + g_sigma[i];
+            }
+            let delta = td0_update(&mut v, &b, r, b_next.as_deref(), p.gamma, p.alpha);
+            for i in 0..n {
+                pol.w_mu[i] += p.beta * delta * e_mu[i];
+                pol.w_sigma[i] += p.beta * delta * e_sigma[i];
+            }
+            ret += r;
+            disc += g * r;
+            g *= p.gamma;
+            td_sum += delta.abs();
+            k += 1;
+            if done {
+                terminated = true;
+                break;
+            }
+            x = x_next;
+        }
+        curve.push(EpisodeStat { episode: ep, ret, discounted: disc, sections: k, terminated, mean_abs_td: td_sum / k.max(1) as f64 });
+        tick(ep);
+    }
+    let file = PolicyFile {
+        task: env.task,
+        state_names: env.state_names.clone(),
+        net,
+        policy: pol,
+        critic: v,
+        u_range: env.u_range,
+        params: p.clone(),
+    };
+    Ok((file, curve))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Solves a small dense system by Gaussian elimination with partial pivoting.
+    fn solve(mut a: Vec<Vec<f64>>, mut c: Vec<f64>) -> Vec<f64> {
+        let n = c.len();
+        for col in 0..n {
+            let piv = (col..n).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs())).unwrap();
+            a.swap(col, piv);
+            c.swap(col, piv);
+            for r in col + 1..n {
+                let f = a[r][col] / a[col][col];
+                for k in col..n {
+                    a[r][k] -= f * a[col][k];
+                }
+                c[r] -= f * c[col];
+            }
+        }
+        let mut x = vec![0.0; n];
+        for r in (0..n).rev() {
+            x[r] = (c[r] - (r + 1..n).map(|k| a[r][k] * x[k]).sum::<f64>()) / a[r][r];
+        }
+        x
+    }
+
+    #[test]
+    fn td0_constant_reward_cycle_converges_to_closed_form() {
+        // A cycle over 5 states with r = 1 everywhere: V = 1/(1 − γ) exactly,
+        // which an NGnet represents with all v_i equal (partition of unity).
+        let net = NgNet::new(vec![0.0], vec![4.0], 5);
+        let gamma = 0.9;
+        let mut v = vec![0.0; 5];
+        for step in 0..20000 {
+            let s = step % 5;
+            let b = net.basis(&[s as f64]);
+            let bn = net.basis(&[((s + 1) % 5) as f64]);
+            td0_update(&mut v, &b, 1.0, Some(&bn), gamma, 0.2);
+        }
+        for s in 0..5 {
+            let val = net.eval(&v, &[s as f64 + 0.3]);
+            assert!((val - 10.0).abs() < 1e-6, "V({s}) = {val}, expected 10");
+        }
+    }
+
+    #[test]
+    fn td0_chain_converges_to_the_td_fixed_point_and_near_the_true_value() {
+        // Chain 0 → 1 → … → 4 → terminal, rewards r_i, episodes from state 0.
+        // TD(0) with linear features converges to the fixed point
+        // Σ_i b_i (r_i + γ vᵀb_{i+1} − vᵀb_i) = 0 (Sutton & Barto eq. 9.12).
+        let net = NgNet::new(vec![0.0], vec![4.0], 5);
+        let (gamma, r) = (0.8, [0.0, 1.0, -0.5, 2.0, 1.0]);
+        let bs: Vec<Vec<f64>> = (0..5).map(|s| net.basis(&[s as f64])).collect();
+        let mut a = vec![vec![0.0; 5]; 5];
+        let mut c = vec![0.0; 5];
+        for s in 0..5 {
+            for i in 0..5 {
+                c[i] += r[s] * bs[s][i];
+                for j in 0..5 {
+                    let next = if s + 1 < 5 { bs[s + 1][j] } else { 0.0 };
+                    a[i][j] += bs[s][i] * (bs[s][j] - gamma * next);
+                }
+            }
+        }
+        let fixed = solve(a, c);
+        let mut v = vec![0.0; 5];
+        for ep in 0..40000 {
+            let alpha = 0.5 / (1.0 + ep as f64 / 200.0);
+            for s in 0..5 {
+                let bn = if s + 1 < 5 { Some(bs[s + 1].as_slice()) } else { None };
+                td0_update(&mut v, &bs[s], r[s], bn, gamma, alpha);
+            }
+        }
+        for i in 0..5 {
+            assert!((v[i] - fixed[i]).abs() < 1e-3, "v[{i}] = {}, fixed point {}", v[i], fixed[i]);
+        }
+        // And the fitted values track the true discounted returns.
+        for s in 0..5 {
+            let truth: f64 = (s..5).map(|j| gamma.powi((j - s) as i32) * r[j]).sum();
+            let fit = dot(&v, &bs[s]);
+            assert!((fit - truth).abs() < 0.35, "V({s}) = {fit}, true {truth}");
+        }
+    }
+}

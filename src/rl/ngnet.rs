@@ -1,0 +1,152 @@
+//! Normalised Gaussian network (seed eq. 16, Doya 2000):
+//! a_i(x) = exp(−‖s ∘ (x − c_i)‖²), b_i(x) = a_i(x) / Σ_j a_j(x).
+//! Centres on a regular grid over a box (the data range); s = 1/spacing per
+//! dimension. The b_i sum to one everywhere (a partition of unity), so the
+//! network extrapolates by its nearest centres instead of decaying to zero.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NgNet {
+    /// Lower corner of the grid, per state dimension.
+    pub lo: Vec<f64>,
+    /// Upper corner.
+    pub hi: Vec<f64>,
+    /// Centres per dimension (≥ 1).
+    pub per_dim: usize,
+}
+
+impl NgNet {
+    /// A grid of `per_dim` centres per dimension over [lo, hi] (a degenerate
+    /// dimension, hi ≤ lo, is widened by ±1e-3 so s stays finite).
+    pub fn new(lo: Vec<f64>, hi: Vec<f64>, per_dim: usize) -> Self {
+        let (lo, hi): (Vec<f64>, Vec<f64>) = lo
+            .iter()
+            .zip(&hi)
+            .map(|(&l, &h)| if h > l { (l, h) } else { (l - 1e-3, l + 1e-3) })
+            .unzip();
+        Self { lo, hi, per_dim: per_dim.max(1) }
+    }
+
+    pub fn dims(&self) -> usize {
+        self.lo.len()
+    }
+
+    /// Number of basis functions, per_dim^dims.
+    pub fn len(&self) -> usize {
+        self.per_dim.pow(self.dims() as u32)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn spacing(&self, d: usize) -> f64 {
+        if self.per_dim > 1 {
+            (self.hi[d] - self.lo[d]) / (self.per_dim - 1) as f64
+        } else {
+            self.hi[d] - self.lo[d]
+        }
+    }
+
+    /// Centre of basis `i` (row-major over the grid, first dimension slowest).
+    pub fn centre(&self, i: usize) -> Vec<f64> {
+        let mut c = vec![0.0; self.dims()];
+        let mut rest = i;
+        for d in (0..self.dims()).rev() {
+            let j = rest % self.per_dim;
+            rest /= self.per_dim;
+            c[d] = if self.per_dim > 1 { self.lo[d] + j as f64 * self.spacing(d) } else { 0.5 * (self.lo[d] + self.hi[d]) };
+        }
+        c
+    }
+
+    /// b(x): the normalised activations (eq. 16). Computed in log space with
+    /// the largest exponent subtracted, so far-away x still gives a valid
+    /// partition of unity instead of 0/0.
+    ///
+    /// # Panics
+    /// If `x.len() != self.dims()`.
+    pub fn basis(&self, x: &[f64]) -> Vec<f64> {
+        assert_eq!(x.len(), self.dims(), "ngnet: state has {} components, expected {}", x.len(), self.dims());
+        let n = self.len();
+        // The exponent is separable: log a_i = Σ_d −(s_d (x_d − c_id))².
+        let per: Vec<Vec<f64>> = (0..self.dims())
+            .map(|d| {
+                let s = 1.0 / self.spacing(d);
+                (0..self.per_dim)
+                    .map(|j| {
+                        let c = if self.per_dim > 1 { self.lo[d] + j as f64 * self.spacing(d) } else { 0.5 * (self.lo[d] + self.hi[d]) };
+                        let z = s * (x[d] - c);
+                        -z * z
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut log_a = vec![0.0; n];
+        for (i, la) in log_a.iter_mut().enumerate() {
+            let mut rest = i;
+            for d in (0..self.dims()).rev() {
+                *la += per[d][rest % self.per_dim];
+                rest /= self.per_dim;
+            }
+        }
+        let m = log_a.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let mut b: Vec<f64> = log_a.iter().map(|l| (l - m).exp()).collect();
+        let s: f64 = b.iter().sum();
+        b.iter_mut().for_each(|v| *v /= s);
+        b
+    }
+
+    /// Σ w_i b_i(x).
+    pub fn eval(&self, w: &[f64], x: &[f64]) -> f64 {
+        dot(w, &self.basis(x))
+    }
+}
+
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn partition_of_unity_inside_and_far_outside() {
+        let net = NgNet::new(vec![-0.1, -1.0, 0.0], vec![0.1, 1.0, 0.3], 5);
+        assert_eq!(net.len(), 125);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..200 {
+            let x: Vec<f64> = (0..3).map(|d| net.lo[d] + (net.hi[d] - net.lo[d]) * (3.0 * rng.random::<f64>() - 1.0)).collect();
+            let b = net.basis(&x);
+            assert!((b.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            assert!(b.iter().all(|v| *v >= 0.0));
+        }
+        let b = net.basis(&[50.0, -80.0, 9.0]);
+        assert!((b.iter().sum::<f64>() - 1.0).abs() < 1e-12, "far away still normalised");
+    }
+
+    #[test]
+    fn matches_direct_formula_and_peaks_at_centres() {
+        let net = NgNet::new(vec![0.0, -2.0], vec![1.0, 2.0], 4);
+        let x = [0.37, 0.8];
+        let a: Vec<f64> = (0..net.len())
+            .map(|i| {
+                let c = net.centre(i);
+                let z0 = (x[0] - c[0]) * 3.0; // spacing 1/3
+                let z1 = (x[1] - c[1]) * 0.75; // spacing 4/3
+                (-(z0 * z0 + z1 * z1)).exp()
+            })
+            .collect();
+        let s: f64 = a.iter().sum();
+        for (bi, ai) in net.basis(&x).iter().zip(&a) {
+            assert!((bi - ai / s).abs() < 1e-14);
+        }
+        let c5 = net.centre(5);
+        let b = net.basis(&c5);
+        let imax = (0..b.len()).max_by(|&i, &j| b[i].total_cmp(&b[j])).unwrap();
+        assert_eq!(imax, 5);
+    }
+}

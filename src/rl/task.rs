@@ -1,0 +1,260 @@
+//! The two tasks (stepping, walking) as RL environments: on the simulator
+//! ([`SimEnv`], for rollouts and evaluation) and on a learned model
+//! ([`ModelEnv`], for training). Column names are shared with the
+//! transitions table: state columns, the action `u_rad`, and `next_<state>`.
+
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use super::model::TransitionModel;
+use super::RlError;
+use crate::sim::stepping::{SteppingConfig, SteppingSim};
+use crate::sim::walking::{WalkingConfig, WalkingSim};
+
+/// The action column.
+pub const ACTION: &str = "u_rad";
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Task {
+    Stepping,
+    Walking,
+}
+
+impl Task {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Task::Stepping => "stepping",
+            Task::Walking => "walking",
+        }
+    }
+
+    /// State columns at the section, with units.
+    pub fn state_columns(&self) -> &'static [(&'static str, &'static str)] {
+        match self {
+            Task::Stepping => &[("roll_rad", "rad"), ("phase_rad", "rad")],
+            Task::Walking => &[("pitch_rad", "rad"), ("pitch_rate_rad_s", "rad/s"), ("velocity_m_s", "m/s")],
+        }
+    }
+
+    pub fn state_names(&self) -> Vec<String> {
+        self.state_columns().iter().map(|(n, _)| n.to_string()).collect()
+    }
+
+    /// γ of the spec: 0.9 stepping, 0.95 walking.
+    pub fn default_gamma(&self) -> f64 {
+        match self {
+            Task::Stepping => 0.9,
+            Task::Walking => 0.95,
+        }
+    }
+
+    /// Actions are clamped to this range on the simulator and on the model.
+    pub fn u_range(&self) -> (f64, f64) {
+        match self {
+            Task::Stepping => {
+                let c = SteppingConfig::default();
+                (c.u_min, c.u_max)
+            }
+            Task::Walking => {
+                let c = WalkingConfig::default();
+                (c.u_min, c.u_max)
+            }
+        }
+    }
+
+    /// Safe exploration range for uniform random actions (spec (M)): stepping
+    /// [−0.15, 0] (no falls or missed sways in 3 × 200 sections), walking the
+    /// whole action range.
+    pub fn explore_range(&self) -> (f64, f64) {
+        match self {
+            Task::Stepping => (-0.15, 0.0),
+            Task::Walking => self.u_range(),
+        }
+    }
+
+    pub fn fall_reward(&self) -> f64 {
+        match self {
+            Task::Stepping => SteppingConfig::default().fall_reward,
+            Task::Walking => WalkingConfig::default().fall_reward,
+        }
+    }
+
+    /// Duration of one section (s), for the walking reward on a model without
+    /// a progress target.
+    pub fn section_seconds(&self) -> f64 {
+        match self {
+            Task::Stepping => 0.5 / SteppingConfig::default().freq_hz,
+            Task::Walking => 0.5 / WalkingConfig::default().freq_hz,
+        }
+    }
+
+    /// A simulator started with the seed's perturbation, at its first section.
+    pub fn sim(&self, seed: u64) -> Box<dyn SimEnv> {
+        match self {
+            Task::Stepping => Box::new(SteppingSim::new(SteppingConfig::default(), seed)),
+            Task::Walking => Box::new(WalkingSim::new(WalkingConfig::default(), seed)),
+        }
+    }
+}
+
+/// One simulator transition, task-agnostic.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimStep {
+    pub next: Vec<f64>,
+    pub reward: f64,
+    pub fell: bool,
+    /// Stepping only: no section within a cycle.
+    pub missed: bool,
+    /// Applied (clamped) action.
+    pub u: f64,
+    /// Walking: COM progress over the section (m); stepping: 0.
+    pub progress: f64,
+    /// Walking: mean speed over the section (m/s); stepping: 0.
+    pub speed: f64,
+}
+
+pub trait SimEnv: Send {
+    fn state(&self) -> Vec<f64>;
+    fn step(&mut self, u: f64) -> SimStep;
+    fn done(&self) -> bool;
+}
+
+impl SimEnv for SteppingSim {
+    fn state(&self) -> Vec<f64> {
+        SteppingSim::state(self).to_vec()
+    }
+    fn step(&mut self, u: f64) -> SimStep {
+        let s = SteppingSim::step(self, u);
+        SimStep { next: s.next.to_vec(), reward: s.reward, fell: s.fell, missed: s.missed, u: s.u, progress: 0.0, speed: 0.0 }
+    }
+    fn done(&self) -> bool {
+        self.is_done()
+    }
+}
+
+impl SimEnv for WalkingSim {
+    fn state(&self) -> Vec<f64> {
+        WalkingSim::state(self).to_vec()
+    }
+    fn step(&mut self, u: f64) -> SimStep {
+        let s = WalkingSim::step(self, u);
+        SimStep { next: s.next.to_vec(), reward: s.reward, fell: s.fell, missed: false, u: s.u, progress: s.progress, speed: s.speed }
+    }
+    fn done(&self) -> bool {
+        self.is_done()
+    }
+}
+
+/// A learned model as an environment: x(k+1) ~ N(μ(z), σ²(z)) per component
+/// (seed eqs. 12–13), reward computed from the sampled x(k+1) as on the
+/// simulator. A sampled state outside the data box widened by `margin` of
+/// its width on each side ends the episode with the task's fall reward: the
+/// model knows nothing there, and on the robot that region is where it
+/// stumbles.
+pub struct ModelEnv<'a> {
+    pub model: &'a dyn TransitionModel,
+    pub task: Task,
+    /// State dimensions the policy sees: the model's features minus the action, in feature order.
+    pub state_names: Vec<String>,
+    /// For each model feature: `Some(i)` = state i, `None` = the action.
+    z_map: Vec<Option<usize>>,
+    /// For each state: its target index.
+    target_of: Vec<usize>,
+    progress_target: Option<usize>,
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+    pub u_range: (f64, f64),
+}
+
+impl<'a> ModelEnv<'a> {
+    /// `box_lo`/`box_hi` are the data range of the state features (same
+    /// order as [`ModelEnv::state_features`] gives for this model).
+    pub fn new(model: &'a dyn TransitionModel, task: Task, box_lo: Vec<f64>, box_hi: Vec<f64>, margin: f64) -> Result<Self, RlError> {
+        let (state_names, z_map) = Self::state_features(model, task)?;
+        let targets = model.targets();
+        let mut target_of = Vec::new();
+        for s in &state_names {
+            let t = format!("next_{s}");
+            match targets.iter().position(|x| *x == t) {
+                Some(i) => target_of.push(i),
+                None => {
+                    return Err(RlError::MissingTarget { feature: s.clone(), target: t, targets: targets.join(", ") })
+                }
+            }
+        }
+        let progress_target = targets.iter().position(|x| x == "next_progress_m");
+        let (lo, hi) = box_lo
+            .iter()
+            .zip(&box_hi)
+            .map(|(&l, &h)| {
+                let w = (h - l).max(1e-9);
+                (l - margin * w, h + margin * w)
+            })
+            .unzip();
+        Ok(Self { model, task, state_names, z_map, target_of, progress_target, lo, hi, u_range: task.u_range() })
+    }
+
+    /// The model's state features (features minus `u_rad`), and the map from
+    /// feature position to state index. Every non-action feature must be a
+    /// state column of the task.
+    pub fn state_features(model: &dyn TransitionModel, task: Task) -> Result<(Vec<String>, Vec<Option<usize>>), RlError> {
+        let known = task.state_names();
+        let mut names = Vec::new();
+        let mut map = Vec::new();
+        let mut has_action = false;
+        for f in model.features() {
+            if f == ACTION {
+                has_action = true;
+                map.push(None);
+            } else if known.contains(f) {
+                map.push(Some(names.len()));
+                names.push(f.clone());
+            } else {
+                return Err(RlError::UnknownFeature { feature: f.clone(), action: ACTION.into(), states: known.join(", ") });
+            }
+        }
+        if !has_action {
+            return Err(RlError::MissingAction(ACTION.into()));
+        }
+        Ok((names, map))
+    }
+
+    /// z = (x, u) in the model's feature order.
+    pub fn z(&self, x: &[f64], u: f64) -> Vec<f64> {
+        self.z_map.iter().map(|m| m.map_or(u, |i| x[i])).collect()
+    }
+
+    /// One sampled transition: (x(k+1), r(k+1), done).
+    pub fn step<R: Rng>(&self, x: &[f64], u: f64, rng: &mut R) -> (Vec<f64>, f64, bool) {
+        let u = u.clamp(self.u_range.0, self.u_range.1);
+        let pred = self.model.predict(&self.z(x, u));
+        let sample = |(m, v): (f64, f64), rng: &mut R| {
+            let e: f64 = StandardNormal.sample(rng);
+            m + v.max(0.0).sqrt() * e
+        };
+        let next: Vec<f64> = self.target_of.iter().map(|&t| sample(pred[t], rng)).collect();
+        let outside = next.iter().enumerate().any(|(i, v)| *v < self.lo[i] || *v > self.hi[i]);
+        if outside {
+            return (next, self.task.fall_reward(), true);
+        }
+        let get = |name: &str| self.state_names.iter().position(|s| s == name).map(|i| next[i]);
+        let r = match self.task {
+            Task::Stepping => {
+                let theta = get("roll_rad").unwrap_or(0.0);
+                let e = theta - SteppingConfig::default().theta_d;
+                -e * e
+            }
+            Task::Walking => {
+                let progress = match self.progress_target {
+                    Some(t) => sample(pred[t], rng),
+                    None => get("velocity_m_s").unwrap_or(0.0) * self.task.section_seconds(),
+                };
+                let pitch = get("pitch_rad").unwrap_or(0.0);
+                progress - WalkingConfig::default().pitch_weight * pitch * pitch
+            }
+        };
+        (next, r, false)
+    }
+}
