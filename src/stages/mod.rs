@@ -6,9 +6,14 @@
 //! [`StageCtx`]. Stages know nothing about caching: the engine gives them
 //! temporary output paths and moves the results into place on success.
 
+pub mod gpr_grid;
 pub mod params;
+pub mod policy_eval;
+pub mod rl_train;
 pub mod source;
+pub mod stepping_rollouts;
 pub mod testing;
+pub mod walking_rollouts;
 
 use std::collections::BTreeMap;
 
@@ -156,6 +161,11 @@ pub fn registry() -> Vec<Box<dyn DynStage>> {
         kind::<testing::Sleep>(),
         kind::<testing::Synth>(),
         kind::<testing::Scale>(),
+        kind::<stepping_rollouts::SteppingRollouts>(),
+        kind::<walking_rollouts::WalkingRollouts>(),
+        kind::<rl_train::RlTrain>(),
+        kind::<policy_eval::PolicyEval>(),
+        kind::<gpr_grid::GprGrid>(),
     ]
 }
 

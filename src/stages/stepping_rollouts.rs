@@ -1,0 +1,117 @@
+//! `stepping_rollouts`: exploration data for the stepping GP (seed 000 loop
+//! step 1). R rollouts × K Poincaré sections of the frontal-plane simulator
+//! under the nominal pattern plus seeded exploration noise, or under a
+//! learned policy plus noise; one row per transition (x(k), u(k)) → x(k+1).
+
+use anyhow::Context;
+
+use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
+use crate::data::{self, Table};
+use crate::rl::actor_critic::PolicyFile;
+use crate::rl::rollout::{run_rollouts, Noise, Transition};
+use crate::rl::task::{Task, ACTION};
+
+crate::stage_params! {
+    pub struct RolloutParams {
+        /// Number of independent rollouts (each its own start perturbation and noise stream).
+        rollouts: usize = 5, unit "rollouts";
+        /// Poincaré sections per rollout.
+        sections: usize = 40, unit "sections";
+        /// `auto` (uniform over the task's safe range without a policy, policy mean + Gaussian with one), `uniform` or `gaussian`.
+        noise: Noise = Noise::Auto, unit "";
+        /// Standard deviation of Gaussian exploration noise on u.
+        noise_std: f64 = 0.03, unit "rad";
+    }
+}
+
+pub(crate) fn check_rollout_params(p: &RolloutParams) -> Result<(), super::params::ParamError> {
+    let err = |k: &str, m: String| Err(super::params::ParamError { key: Some(k.into()), message: m });
+    if p.rollouts == 0 {
+        return err("rollouts", "rollouts must be at least 1".into());
+    }
+    if p.sections == 0 {
+        return err("sections", "sections must be at least 1".into());
+    }
+    if !(p.noise_std >= 0.0 && p.noise_std.is_finite()) {
+        return err("noise_std", format!("noise_std must be a finite number ≥ 0, got {}", p.noise_std));
+    }
+    Ok(())
+}
+
+/// Reads a policy JSON written by `rl_train` and checks it is for `task`.
+pub(crate) fn read_policy(path: &std::path::Path, task: Task) -> anyhow::Result<PolicyFile> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading policy {}", path.display()))?;
+    let p: PolicyFile = serde_json::from_str(&text).with_context(|| format!("{}: not a policy JSON from rl_train", path.display()))?;
+    p.validate().with_context(|| format!("{}: invalid policy", path.display()))?;
+    if p.task != task {
+        anyhow::bail!("{}: policy is for task `{}`, expected `{}`", path.display(), p.task.name(), task.name());
+    }
+    Ok(p)
+}
+
+/// The transitions table: `meta_rollout`, `meta_k`, state columns, `u_rad`,
+/// `next_<state>`, (walking: `next_progress_m`, `meta_speed_m_s`), `reward`,
+/// `fell`, `meta_missed`.
+pub(crate) fn transitions_table(task: Task, rows: &[Transition]) -> Table {
+    let mut t = Table::new()
+        .i64("meta_rollout", "", rows.iter().map(|r| r.rollout as i64).collect())
+        .i64("meta_k", "", rows.iter().map(|r| r.k as i64).collect());
+    for (i, (name, unit)) in task.state_columns().iter().enumerate() {
+        t = t.f64(name, unit, rows.iter().map(|r| r.x[i]).collect());
+    }
+    t = t.f64(ACTION, "rad", rows.iter().map(|r| r.u).collect());
+    for (i, (name, unit)) in task.state_columns().iter().enumerate() {
+        t = t.f64(&format!("next_{name}"), unit, rows.iter().map(|r| r.step.next[i]).collect());
+    }
+    if task == Task::Walking {
+        t = t.f64("next_progress_m", "m", rows.iter().map(|r| r.step.progress).collect());
+        t = t.f64("meta_speed_m_s", "m/s", rows.iter().map(|r| r.step.speed).collect());
+    }
+    t.f64("reward", "1", rows.iter().map(|r| r.step.reward).collect())
+        .bool("fell", rows.iter().map(|r| r.step.fell).collect())
+        .bool("meta_missed", rows.iter().map(|r| r.step.missed).collect())
+}
+
+pub(crate) fn run_task(task: Task, p: &RolloutParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
+    let policy = ctx.input_opt("policy").map(|path| read_policy(path, task)).transpose()?;
+    let pb = ctx.progress((p.rollouts * p.sections) as u64, "sections");
+    let tick = || pb.inc(1);
+    let rows = run_rollouts(task, p.rollouts, p.sections, policy.as_ref(), p.noise, p.noise_std, ctx.stream_seed("rollouts"), &tick);
+    pb.finish_and_clear();
+    let t = transitions_table(task, &rows);
+    data::write_parquet(ctx.output("data")?, &t, &ctx.file_meta()).context("writing the transitions table")?;
+    let falls = rows.iter().filter(|r| r.step.fell).count();
+    let missed = rows.iter().filter(|r| r.step.missed).count();
+    let mean_reward = rows.iter().map(|r| r.step.reward).sum::<f64>() / rows.len().max(1) as f64;
+    Ok(Metrics::from([
+        ("transitions".into(), rows.len() as f64),
+        ("falls".into(), falls as f64),
+        ("missed_sways".into(), missed as f64),
+        ("mean_reward".into(), mean_reward),
+    ]))
+}
+
+pub struct SteppingRollouts;
+
+impl Stage for SteppingRollouts {
+    const KIND: &'static str = "stepping_rollouts";
+    const VERSION: u32 = 1;
+    const DOC: &'static str = "frontal-plane stepping transitions at the Poincaré section θ̇_roll = 0 (nominal pattern or a policy, plus exploration noise)";
+    type Params = RolloutParams;
+    fn inputs() -> Vec<InputDecl> {
+        vec![InputDecl::optional("policy", "policy JSON from rl_train (absent: nominal pattern)")]
+    }
+    fn outputs(_: &RolloutParams) -> Vec<OutputDecl> {
+        vec![OutputDecl::dataset(
+            "data",
+            "transitions.parquet",
+            "one row per transition: meta_rollout, meta_k, roll_rad, phase_rad, u_rad, next_roll_rad, next_phase_rad, reward, fell, meta_missed",
+        )]
+    }
+    fn check(p: &RolloutParams) -> Result<(), super::params::ParamError> {
+        check_rollout_params(p)
+    }
+    fn run(p: &RolloutParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
+        run_task(Task::Stepping, p, ctx)
+    }
+}
