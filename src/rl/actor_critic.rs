@@ -34,8 +34,26 @@ pub struct AcParams {
 }
 
 impl AcParams {
+    /// The spec's defaults (γ, α = 0.2, β = 0.02, σ_max = 0.03 rad, 1000 × 40,
+    /// 5 centres per dimension) with two walking changes, both measured with a
+    /// local GP on 5 × 40 uniform-exploration transitions: β = 0.002, because
+    /// walking rewards (metres of progress per step) give TD errors ~100×
+    /// the stepping ones (rad²) and β = 0.02 made μ random-walk below the
+    /// action range, where its gradient vanishes (learned 0.018 m/s); and 4
+    /// centres per dimension (64 for the 3-D state instead of 125), because
+    /// with 5 the rarely visited high-speed corner kept μ ≈ 0.08 rad and the
+    /// gait settled into a period-2 cycle (0.140 m/s instead of 0.190).
     pub fn for_task(task: Task) -> Self {
-        Self { gamma: task.default_gamma(), alpha: 0.2, beta: 0.02, sigma_max: 0.03, episodes: 1000, sections: 40, grid: 5, seed: 0 }
+        Self {
+            gamma: task.default_gamma(),
+            alpha: 0.2,
+            beta: task.default_beta(),
+            sigma_max: 0.03,
+            episodes: 1000,
+            sections: 40,
+            grid: task.default_grid(),
+            seed: 0,
+        }
     }
 }
 

@@ -4,6 +4,8 @@
 //! transitions table: state columns, the action `u_rad`, and `next_<state>`.
 
 use rand::Rng;
+#[cfg(test)]
+use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -50,6 +52,22 @@ impl Task {
         }
     }
 
+    /// Actor learning rate β (see [`crate::rl::actor_critic::AcParams::for_task`]).
+    pub fn default_beta(&self) -> f64 {
+        match self {
+            Task::Stepping => 0.02,
+            Task::Walking => 0.002,
+        }
+    }
+
+    /// NGnet centres per state dimension.
+    pub fn default_grid(&self) -> usize {
+        match self {
+            Task::Stepping => 5,
+            Task::Walking => 4,
+        }
+    }
+
     /// Actions are clamped to this range on the simulator and on the model.
     pub fn u_range(&self) -> (f64, f64) {
         match self {
@@ -77,6 +95,18 @@ impl Task {
     pub fn fall_reward(&self) -> f64 {
         match self {
             Task::Stepping => SteppingConfig::default().fall_reward,
+            Task::Walking => WalkingConfig::default().fall_reward,
+        }
+    }
+
+    /// Reward for leaving the data box on a model (ends the episode): on the
+    /// simulator's scale of per-section rewards, not the −100 of a real fall,
+    /// which would swamp the rad²-sized TD errors the default β is set for.
+    /// Stepping: as if the roll stayed 5° off target forever at γ = 0.9,
+    /// −(5°)²/(1 − 0.9) ≈ −0.076; walking: the simulator's fall reward −1.
+    pub fn model_exit_reward(&self) -> f64 {
+        match self {
+            Task::Stepping => -(5f64.to_radians()).powi(2) / (1.0 - 0.9),
             Task::Walking => WalkingConfig::default().fall_reward,
         }
     }
@@ -150,9 +180,10 @@ impl SimEnv for WalkingSim {
 /// A learned model as an environment: x(k+1) ~ N(μ(z), σ²(z)) per component
 /// (seed eqs. 12–13), reward computed from the sampled x(k+1) as on the
 /// simulator. A sampled state outside the data box widened by `margin` of
-/// its width on each side ends the episode with the task's fall reward: the
-/// model knows nothing there, and on the robot that region is where it
-/// stumbles.
+/// its width on each side ends the episode with `exit_reward` (see
+/// [`Task::model_exit_reward`]): the model knows nothing there. Actions are
+/// clamped to `u_range`, which should be the action range of the data the
+/// model was fitted on (a GP does not extrapolate).
 pub struct ModelEnv<'a> {
     pub model: &'a dyn TransitionModel,
     pub task: Task,
@@ -166,12 +197,21 @@ pub struct ModelEnv<'a> {
     pub lo: Vec<f64>,
     pub hi: Vec<f64>,
     pub u_range: (f64, f64),
+    pub exit_reward: f64,
 }
 
 impl<'a> ModelEnv<'a> {
     /// `box_lo`/`box_hi` are the data range of the state features (same
     /// order as [`ModelEnv::state_features`] gives for this model).
-    pub fn new(model: &'a dyn TransitionModel, task: Task, box_lo: Vec<f64>, box_hi: Vec<f64>, margin: f64) -> Result<Self, RlError> {
+    pub fn new(
+        model: &'a dyn TransitionModel,
+        task: Task,
+        box_lo: Vec<f64>,
+        box_hi: Vec<f64>,
+        margin: f64,
+        u_range: (f64, f64),
+        exit_reward: f64,
+    ) -> Result<Self, RlError> {
         let (state_names, z_map) = Self::state_features(model, task)?;
         let targets = model.targets();
         let mut target_of = Vec::new();
@@ -193,7 +233,7 @@ impl<'a> ModelEnv<'a> {
                 (l - margin * w, h + margin * w)
             })
             .unzip();
-        Ok(Self { model, task, state_names, z_map, target_of, progress_target, lo, hi, u_range: task.u_range() })
+        Ok(Self { model, task, state_names, z_map, target_of, progress_target, lo, hi, u_range, exit_reward })
     }
 
     /// The model's state features (features minus `u_rad`), and the map from
@@ -237,7 +277,7 @@ impl<'a> ModelEnv<'a> {
         let next: Vec<f64> = self.target_of.iter().map(|&t| sample(pred[t], rng)).collect();
         let outside = next.iter().enumerate().any(|(i, v)| *v < self.lo[i] || *v > self.hi[i]);
         if outside {
-            return (next, self.task.fall_reward(), true);
+            return (next, self.exit_reward, true);
         }
         let get = |name: &str| self.state_names.iter().position(|s| s == name).map(|i| next[i]);
         let r = match self.task {
@@ -256,5 +296,74 @@ impl<'a> ModelEnv<'a> {
             }
         };
         (next, r, false)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rl::model::LinearGaussian;
+
+    fn model(features: &[&str], targets: &[&str], a: Vec<Vec<f64>>, c: Vec<f64>, var: f64) -> LinearGaussian {
+        LinearGaussian {
+            features: features.iter().map(|s| s.to_string()).collect(),
+            targets: targets.iter().map(|s| s.to_string()).collect(),
+            c,
+            noise_var: vec![var; a.len()],
+            a,
+        }
+    }
+
+    #[test]
+    fn features_in_any_order_map_to_state_and_action() {
+        // next_roll = 2 u + 0.5 roll, features listed action first.
+        let m = model(&["u_rad", "roll_rad"], &["next_roll_rad"], vec![vec![2.0, 0.5]], vec![0.0], 0.0);
+        let env = ModelEnv::new(&m, Task::Stepping, vec![-1.0], vec![1.0], 0.0, (-0.15, 0.05), -1.0).unwrap();
+        assert_eq!(env.state_names, vec!["roll_rad".to_string()]);
+        assert_eq!(env.z(&[0.3], -0.1), vec![-0.1, 0.3]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let (next, r, done) = env.step(&[0.2], -0.1, &mut rng);
+        assert!((next[0] - (-0.2 + 0.1)).abs() < 1e-15);
+        let e = next[0] - SteppingConfig::default().theta_d;
+        assert!((r + e * e).abs() < 1e-15 && !done);
+        // Actions are clamped to the data range before the model sees them.
+        let (next, _, _) = env.step(&[0.0], -5.0, &mut rng);
+        assert!((next[0] - 2.0 * -0.15).abs() < 1e-15);
+    }
+
+    #[test]
+    fn leaving_the_data_box_ends_the_episode_with_the_exit_reward() {
+        let m = model(&["roll_rad", "u_rad"], &["next_roll_rad"], vec![vec![1.0, 0.0]], vec![0.5], 0.0);
+        let env = ModelEnv::new(&m, Task::Stepping, vec![-0.1], vec![0.1], 0.25, (-0.1, 0.0), -0.07).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let (_, r, done) = env.step(&[0.0], 0.0, &mut rng);
+        assert!(done);
+        assert_eq!(r, -0.07);
+    }
+
+    #[test]
+    fn missing_target_or_unknown_feature_is_an_error_naming_it() {
+        let m = model(&["roll_rad", "phase_rad", "u_rad"], &["next_roll_rad"], vec![vec![1.0, 0.0, 0.0]], vec![0.0], 0.0);
+        let err = ModelEnv::new(&m, Task::Stepping, vec![0.0; 2], vec![1.0; 2], 0.0, (0.0, 0.0), -1.0).err().unwrap().to_string();
+        assert!(err.contains("next_phase_rad"), "{err}");
+        let m = model(&["roll_rad", "speed", "u_rad"], &["next_roll_rad"], vec![vec![1.0, 0.0, 0.0]], vec![0.0], 0.0);
+        let err = ModelEnv::new(&m, Task::Stepping, vec![0.0; 2], vec![1.0; 2], 0.0, (0.0, 0.0), -1.0).err().unwrap().to_string();
+        assert!(err.contains("`speed`"), "{err}");
+    }
+
+    #[test]
+    fn walking_reward_on_the_model_uses_the_progress_target() {
+        let m = model(
+            &["pitch_rad", "pitch_rate_rad_s", "velocity_m_s", "u_rad"],
+            &["next_pitch_rad", "next_pitch_rate_rad_s", "next_velocity_m_s", "next_progress_m"],
+            vec![vec![0.0, 0.0, 0.0, 0.0], vec![0.0; 4], vec![0.0; 4], vec![0.0, 0.0, 0.0, 0.5]],
+            vec![0.2, 0.0, 0.1, 0.0],
+            0.0,
+        );
+        let env = ModelEnv::new(&m, Task::Walking, vec![-1.0; 3], vec![1.0; 3], 0.0, (0.0, 0.18), -1.0).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let (_, r, done) = env.step(&[0.0, 0.0, 0.0], 0.1, &mut rng);
+        assert!(!done);
+        assert!((r - (0.05 - 0.1 * 0.04)).abs() < 1e-12, "{r}");
     }
 }

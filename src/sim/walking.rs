@@ -6,15 +6,19 @@
 //!
 //! Pattern (spec "Walking"): φ̇ = 2π·1.5 Hz; hip pitch θ_L = (A0w + u(k)) sin φ,
 //! θ_R = −θ_L (positive = leg forward); ankle pitch = −hip pitch; foot lift
-//! 0.015·max(0, cos φ) on the left, 0.015·max(0, −cos φ) on the right (the
-//! swinging leg lifts). Hip and ankle motors are capped at 1.5 N·m: without a
+//! 0.025·max(0, cos φ) on the left, 0.025·max(0, −cos φ) on the right (the
+//! swinging leg lifts). The lift is 25 mm, not the prototype's 15 mm: with
+//! 15 mm the swing foot scuffed and the robot fell from u = 0.14 on (0.10 m/s
+//! at best); with 25 mm, measured (seed 1, sections 10–40, constant u):
+//! u = 0 → 0.017 m/s, 0.02 → 0.035, 0.16 → 0.168, 0.18 → 0.191, 0.20 →
+//! 0.223, 0.22 falls. Hip and ankle motors are capped at 1.5 N·m: without a
 //! cap speed just grows with amplitude and nothing can fall.
 //!
 //! **The nominal pattern is deliberately poor**: A0w = 0.02 rad (the spec's
 //! prototype used 0.10), so the robot marks time almost on the spot and the
 //! learner has to discover larger amplitudes. Actions are clamped to
-//! u ∈ [0, 0.16] rad, below the ~0.225 rad total amplitude at which the
-//! prototype fell.
+//! u ∈ [0, 0.18] rad (total amplitude ≤ 0.20 rad), 0.04 rad below the
+//! first falling constant u.
 //!
 //! Section at φ = kπ (once per step). State x = (trunk pitch (rad), pitch rate
 //! (rad/s), forward COM velocity (m/s)). Reward = forward COM progress over the
@@ -53,10 +57,10 @@ impl Default for WalkingConfig {
         Self {
             freq_hz: 1.5,
             a0: 0.02,
-            lift_m: 0.015,
+            lift_m: 0.025,
             torque_limit: 1.5,
             u_min: 0.0,
-            u_max: 0.16,
+            u_max: 0.18,
             start_velocity_m_s: 0.02,
             pitch_weight: 0.1,
             fall_reward: -1.0,

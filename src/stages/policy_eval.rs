@@ -92,3 +92,31 @@ fn stats(v: &[f64]) -> (f64, f64) {
     let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
     (m, var.sqrt())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stages::stepping_rollouts::tests::ctx;
+
+    #[test]
+    fn nominal_stepping_is_off_target_and_sections_table_is_complete() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = PolicyEvalParams { task: Task::Stepping, iteration: 0, seeds: 5, sections: 12, from: 10 };
+        let c = ctx(dir.path(), "policy_eval", &[], &["sections"]);
+        let m = PolicyEval::run(&p, &c).unwrap();
+        assert!(m["mean_abs_roll_error_deg"] >= 1.0, "{m:?}");
+        assert_eq!(m["falls"], 0.0);
+        let path = c.output("sections").unwrap();
+        let df = data::read_table(path).unwrap();
+        assert_eq!(df.height(), 5 * 12);
+        let roll = data::column_f64(&df, "roll_deg", path).unwrap();
+        assert!(roll.iter().all(|r| (-8.0..-2.0).contains(r)), "{roll:?}");
+    }
+
+    #[test]
+    fn fewer_than_five_seeds_is_rejected() {
+        let p = PolicyEvalParams { task: Task::Walking, iteration: 0, seeds: 3, sections: 40, from: 10 };
+        let e = PolicyEval::check(&p).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("seeds"));
+    }
+}

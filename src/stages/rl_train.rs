@@ -9,7 +9,7 @@ use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
 use crate::rl::actor_critic::{train, AcParams, EpisodeStat, PolicyFile};
 use crate::rl::model::{load_model, TransitionModel};
-use crate::rl::task::{ModelEnv, Task};
+use crate::rl::task::{ModelEnv, Task, ACTION};
 
 crate::stage_params! {
     pub struct RlTrainParams {
@@ -19,18 +19,20 @@ crate::stage_params! {
         gamma: Option<f64> = None, unit "1";
         /// Critic learning rate α (eq. 18).
         alpha: f64 = 0.2, unit "1";
-        /// Actor learning rate β (eq. 20).
-        beta: f64 = 0.02, unit "1";
+        /// Actor learning rate β (eq. 20; default 0.02 stepping, 0.002 walking, whose rewards are ~100× larger).
+        beta: Option<f64> = None, unit "1";
         /// Upper bound of the policy standard deviation σ.
         sigma_max: f64 = 0.03, unit "rad";
         /// Training episodes on the model.
         episodes: usize = 1000, unit "episodes";
         /// Sections per episode.
         sections: usize = 40, unit "sections";
-        /// NGnet centres per state dimension (a grid over the data range).
-        grid: usize = 5, unit "centres";
+        /// NGnet centres per state dimension, a grid over the data range (default 5 stepping, 4 walking).
+        grid: Option<usize> = None, unit "centres";
         /// A sampled state beyond the data range by this fraction of its width ends the episode as a fall.
         margin: f64 = 0.25, unit "1";
+        /// Reward for leaving the data box on the model (default: stepping −(5°)²/(1 − 0.9) ≈ −0.076 rad², walking −1).
+        exit_reward: Option<f64> = None, unit "1";
         /// Seed of the learner's random streams (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
     }
@@ -56,15 +58,24 @@ pub(crate) fn train_on(model: &dyn TransitionModel, data_path: &std::path::Path,
     let dims = names.len();
     let lo: Vec<f64> = (0..dims).map(|d| starts.iter().map(|s| s[d]).fold(f64::INFINITY, f64::min)).collect();
     let hi: Vec<f64> = (0..dims).map(|d| starts.iter().map(|s| s[d]).fold(f64::NEG_INFINITY, f64::max)).collect();
-    let env = ModelEnv::new(model, p.task, lo, hi, p.margin)?;
+    let df = data::read_table(data_path)?;
+    let u = data::column_f64(&df, ACTION, data_path)?;
+    let (t_lo, t_hi) = p.task.u_range();
+    let u_lo = u.iter().cloned().fold(f64::INFINITY, f64::min).max(t_lo);
+    let u_hi = u.iter().cloned().fold(f64::NEG_INFINITY, f64::max).min(t_hi);
+    if !(u_lo <= u_hi) {
+        anyhow::bail!("{}: column `{ACTION}` has no values inside the task's action range [{t_lo}, {t_hi}]", data_path.display());
+    }
+    let exit = p.exit_reward.unwrap_or(p.task.model_exit_reward());
+    let env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
     let ac = AcParams {
         gamma: p.gamma.unwrap_or(p.task.default_gamma()),
         alpha: p.alpha,
-        beta: p.beta,
+        beta: p.beta.unwrap_or(p.task.default_beta()),
         sigma_max: p.sigma_max,
         episodes: p.episodes,
         sections: p.sections,
-        grid: p.grid,
+        grid: p.grid.unwrap_or(p.task.default_grid()),
         seed,
     };
     Ok(train(&env, &starts, &ac, tick)?)
@@ -104,12 +115,12 @@ impl Stage for RlTrain {
                 return err("gamma", format!("gamma must be in [0, 1), got {g}"));
             }
         }
-        for (k, v) in [("alpha", p.alpha), ("beta", p.beta), ("sigma_max", p.sigma_max)] {
+        for (k, v) in [("alpha", p.alpha), ("beta", p.beta.unwrap_or(1.0)), ("sigma_max", p.sigma_max)] {
             if !(v > 0.0 && v.is_finite()) {
                 return err(k, format!("{k} must be a finite number > 0, got {v}"));
             }
         }
-        if p.episodes == 0 || p.sections == 0 || p.grid == 0 {
+        if p.episodes == 0 || p.sections == 0 || p.grid == Some(0) {
             return err("episodes", "episodes, sections and grid must be at least 1".into());
         }
         if !(p.margin >= 0.0) {

@@ -115,3 +115,70 @@ impl Stage for SteppingRollouts {
         run_task(Task::Stepping, p, ctx)
     }
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+    use std::path::PathBuf;
+
+    pub(crate) fn ctx(dir: &std::path::Path, kind: &'static str, inputs: &[(&str, PathBuf)], outputs: &[&str]) -> StageCtx {
+        StageCtx {
+            stage: kind.to_string(),
+            kind,
+            version: 1,
+            seed: 2007,
+            pipeline: "test".into(),
+            workspace: dir.to_path_buf(),
+            fingerprint: "f".into(),
+            params_json: serde_json::json!({}),
+            inputs: inputs.iter().map(|(k, p)| (k.to_string(), vec![p.clone()])).collect::<BTreeMap<_, _>>(),
+            outputs: outputs.iter().map(|o| (o.to_string(), dir.join(format!("{o}.out")))).collect(),
+            show_progress: false,
+        }
+    }
+
+    #[test]
+    fn stepping_rollouts_write_the_documented_columns() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = RolloutParams { rollouts: 2, sections: 4, noise: Noise::Auto, noise_std: 0.03 };
+        let c = ctx(dir.path(), "stepping_rollouts", &[], &["data"]);
+        let m = SteppingRollouts::run(&p, &c).unwrap();
+        assert_eq!(m["transitions"], 8.0);
+        let path = c.output("data").unwrap();
+        let df = data::read_table(path).unwrap();
+        let names: Vec<String> = df.get_column_names().iter().map(|s| s.to_string()).collect();
+        for col in ["meta_rollout", "meta_k", "roll_rad", "phase_rad", "u_rad", "next_roll_rad", "next_phase_rad", "reward", "fell", "meta_missed"] {
+            assert!(names.contains(&col.to_string()), "missing {col} in {names:?}");
+        }
+        let u = data::column_f64(&df, "u_rad", path).unwrap();
+        assert!(u.iter().all(|u| (-0.15..=0.0).contains(u)), "uniform exploration stays in the safe range: {u:?}");
+        // next state of row k is the state of row k + 1 within a rollout.
+        let r = data::column_f64(&df, "roll_rad", path).unwrap();
+        let nr = data::column_f64(&df, "next_roll_rad", path).unwrap();
+        assert_eq!(nr[0], r[1]);
+    }
+
+    #[test]
+    fn policy_file_for_the_wrong_task_is_rejected() {
+        use crate::rl::actor_critic::AcParams;
+        use crate::rl::ngnet::NgNet;
+        use crate::rl::policy::GaussianPolicy;
+        let net = NgNet::new(vec![0.0], vec![1.0], 3);
+        let pf = PolicyFile {
+            task: Task::Walking,
+            state_names: vec!["velocity_m_s".into()],
+            policy: GaussianPolicy::new(net.len(), 0.03),
+            critic: vec![0.0; 3],
+            net,
+            u_range: (0.0, 0.18),
+            params: AcParams::for_task(Task::Walking),
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("policy.json");
+        std::fs::write(&path, serde_json::to_string(&pf).unwrap()).unwrap();
+        assert!(read_policy(&path, Task::Walking).is_ok());
+        let err = format!("{:#}", read_policy(&path, Task::Stepping).unwrap_err());
+        assert!(err.contains("for task `walking`, expected `stepping`"), "{err}");
+    }
+}

@@ -1,0 +1,45 @@
+//! The actor-critic on a known linear-Gaussian stepping model, where the
+//! optimal action is known in closed form: θ' = a θ + b u + c + noise, so
+//! u*(θ) = (θ_d − a θ − c) / b puts the next roll on target.
+
+use gaitlab::rl::actor_critic::{train, AcParams};
+use gaitlab::rl::model::LinearGaussian;
+use gaitlab::rl::task::{ModelEnv, Task};
+use gaitlab::sim::stepping::SteppingConfig;
+
+#[test]
+fn actor_critic_learns_the_closed_form_action_on_a_linear_model() {
+    let (a, b, c) = (0.3, 0.3, -0.055);
+    let theta_d = SteppingConfig::default().theta_d;
+    let model = LinearGaussian {
+        features: vec!["roll_rad".into(), "u_rad".into()],
+        targets: vec!["next_roll_rad".into()],
+        a: vec![vec![a, b]],
+        c: vec![c],
+        noise_var: vec![(0.05f64.to_radians()).powi(2)],
+    };
+    let starts: Vec<Vec<f64>> = (0..50).map(|i| vec![(-6.5 + 3.0 * i as f64 / 49.0).to_radians()]).collect();
+    let env = ModelEnv::new(&model, Task::Stepping, vec![(-6.5f64).to_radians()], vec![(-3.5f64).to_radians()], 0.25, (-0.15, 0.0), Task::Stepping.model_exit_reward()).unwrap();
+    let mut p = AcParams::for_task(Task::Stepping);
+    p.seed = 3;
+    let (policy, curve) = train(&env, &starts, &p, |_| {}).unwrap();
+    let first: f64 = curve[..100].iter().map(|e| e.ret).sum::<f64>() / 100.0;
+    let last: f64 = curve[curve.len() - 100..].iter().map(|e| e.ret).sum::<f64>() / 100.0;
+    assert!(last > first, "returns should improve: first {first}, last {last}");
+    // Roll the deterministic policy on the mean model: it must reach θ_d.
+    let mut theta = (-4.0f64).to_radians();
+    let mut errs = vec![];
+    for k in 0..40 {
+        let u = policy.mean_action(&[theta, 0.0]);
+        theta = a * theta + b * u + c;
+        if k >= 9 {
+            errs.push((theta - theta_d).to_degrees().abs());
+        }
+    }
+    let mean_err = errs.iter().sum::<f64>() / errs.len() as f64;
+    let u_star = (theta_d - a * theta_d - c) / b;
+    let u_fixed = policy.mean_action(&[theta_d, 0.0]);
+    eprintln!("mean error {mean_err}°, u(θ_d) {u_fixed}, optimum {u_star}, returns {first} → {last}");
+    assert!(mean_err < 0.1, "mean |θ − θ_d| = {mean_err}° (u at θ_d {u_fixed}, optimum {u_star})");
+    assert!((u_fixed - u_star).abs() < 0.005, "u at θ_d {u_fixed}, optimum {u_star}");
+}
