@@ -6,6 +6,7 @@
 //! [`data`] (Parquet), [`report`] (tables and plots).
 
 pub mod data;
+pub mod gp;
 pub mod pipeline;
 pub mod rl;
 pub mod sim;

@@ -21,13 +21,21 @@ pub trait TransitionModel: Send + Sync {
 /// Loads the GP JSON written by `gpr_train`.
 ///
 /// # Errors
-/// On this branch always: the GP type lives on another branch and is wired
-/// at merge (body becomes `Ok(Box::new(crate::gp::GprModel::load(path)?))`).
+/// If the file cannot be read or is not a `gpr_train` model.
 pub fn load_model(path: &Path) -> anyhow::Result<Box<dyn TransitionModel>> {
-    anyhow::bail!(
-        "{}: loading GP models is wired at merge (crate::gp::GprModel::load is not on this branch)",
-        path.display()
-    )
+    Ok(Box::new(crate::gp::GprModel::load(path)?))
+}
+
+impl TransitionModel for crate::gp::GprModel {
+    fn features(&self) -> &[String] {
+        &self.features
+    }
+    fn targets(&self) -> &[String] {
+        &self.targets
+    }
+    fn predict(&self, z: &[f64]) -> Vec<(f64, f64)> {
+        crate::gp::GprModel::predict(self, z)
+    }
 }
 
 /// x(k+1) = A z + c + N(0, diag(noise_var)): a known linear-Gaussian map, for
