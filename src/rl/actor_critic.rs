@@ -7,6 +7,11 @@
 //! 3. Critic TD(0): v += α δ b(x(k)) (eq. 18).
 //! 4. Trace e ← η e + ∂ln π/∂w (eq. 21, η = γ so that eq. 19 holds), then
 //!    actor w += β δ e (eq. 20); the trace is reset at each episode start.
+//!    Each w_μ is then projected onto [u_min − σ_max, u_max + σ_max] (not in
+//!    the seed: without it a walking run drifted below u_min = 0, where every
+//!    sample is clamped, the gradient vanishes, and it stayed at 0.02 m/s).
+//! 5. Optionally (`average_last`, not in the seed) the returned actor is the
+//!    Polyak–Ruppert average of the weights over the last episodes.
 
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -31,6 +36,10 @@ pub struct AcParams {
     /// NGnet centres per state dimension.
     pub grid: usize,
     pub seed: u64,
+    /// Fraction of the last episodes over which the actor weights are
+    /// averaged (Polyak–Ruppert) for the returned policy; 0 = last iterate.
+    #[serde(default)]
+    pub average_last: f64,
 }
 
 impl AcParams {
@@ -53,6 +62,7 @@ impl AcParams {
             sections: 40,
             grid: task.default_grid(),
             seed: 0,
+            average_last: task.default_average_last(),
         }
     }
 }
@@ -148,7 +158,10 @@ pub fn train(env: &ModelEnv, starts: &[Vec<f64>], p: &AcParams, mut tick: impl F
     let mut v = vec![0.0; n];
     let mut pol = GaussianPolicy::new(n, p.sigma_max);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
+    let (mu_lo, mu_hi) = (env.u_range.0 - p.sigma_max, env.u_range.1 + p.sigma_max);
     let mut curve = Vec::with_capacity(p.episodes);
+    let avg_from = p.episodes - ((p.average_last.clamp(0.0, 1.0) * p.episodes as f64).round() as usize).min(p.episodes);
+    let (mut avg_mu, mut avg_sigma, mut n_avg) = (vec![0.0; n], vec![0.0; n], 0usize);
     for ep in 0..p.episodes {
         let mut x = starts[rng.random_range(0..starts.len())].clone();
         let mut e_mu = vec![0.0; n];
@@ -170,7 +183,10 @@ pub fn train(env: &ModelEnv, starts: &[Vec<f64>], p: &AcParams, mut tick: impl F
             }
             let delta = td0_update(&mut v, &b, r, b_next.as_deref(), p.gamma, p.alpha);
             for i in 0..n {
-                pol.w_mu[i] += p.beta * delta * e_mu[i];
+                // Projected step: w_μ stays within σ_max of the action range, so
+                // μ = Σ w_μ b (a convex combination) cannot drift so far past a
+                // clamp that no sample reaches the range and the gradient vanishes.
+                pol.w_mu[i] = (pol.w_mu[i] + p.beta * delta * e_mu[i]).clamp(mu_lo, mu_hi);
                 pol.w_sigma[i] += p.beta * delta * e_sigma[i];
             }
             ret += r;
@@ -185,7 +201,19 @@ pub fn train(env: &ModelEnv, starts: &[Vec<f64>], p: &AcParams, mut tick: impl F
             x = x_next;
         }
         curve.push(EpisodeStat { episode: ep, ret, discounted: disc, sections: k, terminated, mean_abs_td: td_sum / k.max(1) as f64 });
+        if ep >= avg_from {
+            n_avg += 1;
+            let w = 1.0 / n_avg as f64;
+            for i in 0..n {
+                avg_mu[i] += w * (pol.w_mu[i] - avg_mu[i]);
+                avg_sigma[i] += w * (pol.w_sigma[i] - avg_sigma[i]);
+            }
+        }
         tick(ep);
+    }
+    if n_avg > 0 {
+        pol.w_mu = avg_mu;
+        pol.w_sigma = avg_sigma;
     }
     let file = PolicyFile {
         task: env.task,

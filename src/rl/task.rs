@@ -60,6 +60,19 @@ impl Task {
         }
     }
 
+    /// Fraction of the last training episodes the returned actor averages
+    /// over. Stepping 0.5: with the `gpr_train` GP and learner seeds 0–3 the
+    /// last iterate gave 0.075 / 0.208 / 0.124 / 0.045° (noise of the
+    /// constant-β iterates), the average 0.112 / 0.103 / 0.115 / 0.118°.
+    /// Walking 0: its policy is still improving at the end (averaging cost
+    /// speed).
+    pub fn default_average_last(&self) -> f64 {
+        match self {
+            Task::Stepping => 0.5,
+            Task::Walking => 0.0,
+        }
+    }
+
     /// NGnet centres per state dimension.
     pub fn default_grid(&self) -> usize {
         match self {

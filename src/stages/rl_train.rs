@@ -33,6 +33,8 @@ crate::stage_params! {
         margin: f64 = 0.25, unit "1";
         /// Reward for leaving the data box on the model (default: stepping −(5°)²/(1 − 0.9) ≈ −0.076 rad², walking −1).
         exit_reward: Option<f64> = None, unit "1";
+        /// Return the actor weights averaged over this fraction of the last episodes (Polyak–Ruppert; 0 = the last iterate, as in the seed; default 0.5 stepping, 0 walking).
+        average_last: Option<f64> = None, unit "1";
         /// Seed of the learner's random streams (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
     }
@@ -77,6 +79,7 @@ pub(crate) fn train_on(model: &dyn TransitionModel, data_path: &std::path::Path,
         sections: p.sections,
         grid: p.grid.unwrap_or(p.task.default_grid()),
         seed,
+        average_last: p.average_last.unwrap_or(p.task.default_average_last()),
     };
     Ok(train(&env, &starts, &ac, tick)?)
 }
@@ -122,6 +125,11 @@ impl Stage for RlTrain {
         }
         if p.episodes == 0 || p.sections == 0 || p.grid == Some(0) {
             return err("episodes", "episodes, sections and grid must be at least 1".into());
+        }
+        if let Some(a) = p.average_last {
+            if !(0.0..=1.0).contains(&a) {
+                return err("average_last", format!("average_last must be in [0, 1], got {a}"));
+            }
         }
         if !(p.margin >= 0.0) {
             return err("margin", format!("margin must be ≥ 0, got {}", p.margin));

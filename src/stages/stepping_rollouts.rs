@@ -133,6 +133,7 @@ pub(crate) mod tests {
             fingerprint: "f".into(),
             params_json: serde_json::json!({}),
             inputs: inputs.iter().map(|(k, p)| (k.to_string(), vec![p.clone()])).collect::<BTreeMap<_, _>>(),
+            input_stages: inputs.iter().map(|(k, _)| (k.to_string(), vec![format!("upstream_{k}")])).collect(),
             outputs: outputs.iter().map(|o| (o.to_string(), dir.join(format!("{o}.out")))).collect(),
             show_progress: false,
         }
