@@ -8,5 +8,6 @@
 pub mod data;
 pub mod gp;
 pub mod pipeline;
+pub mod rl;
 pub mod sim;
 pub mod stages;

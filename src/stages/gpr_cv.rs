@@ -58,6 +58,7 @@ impl GprCvParams {
             length_scale: self.length_scale,
             signal_variance: self.signal_variance,
             noise_variance: self.noise_variance,
+            seed: self.seed,
         }
     }
 }

@@ -57,6 +57,9 @@ crate::stage_params! {
         signal_variance: f64 = 1.0, unit "target units²";
         /// Initial noise variance v1.
         noise_variance: f64 = 0.1, unit "target units²";
+        /// Seed of the random restarts, mixed with the pipeline seed (also lets a
+        /// matrix over `seed` repeat a learning chain per seed).
+        seed: u64 = 0, unit "";
     }
 }
 
@@ -86,7 +89,7 @@ impl Stage for GprTrain {
             None => None,
         };
         let t0 = Instant::now();
-        let (model, mut m) = fit_regressor(p, &features, &x, &ys, ctx.stream_seed("gpr_restarts"))?;
+        let (model, mut m) = fit_regressor(p, &features, &x, &ys, ctx.stream_seed(&format!("gpr_restarts/{}", p.seed)))?;
         m.insert("fit_seconds".into(), t0.elapsed().as_secs_f64());
         m.insert("train_rows".into(), x.len() as f64);
         model.save(ctx.output("model")?)?;

@@ -6,16 +6,21 @@
 //! [`StageCtx`]. Stages know nothing about caching: the engine gives them
 //! temporary output paths and moves the results into place on success.
 
+pub mod gpr_grid;
 pub mod gpc_cv;
 pub mod gpc_train;
 pub mod gpr_cv;
 pub mod gpr_train;
 pub mod params;
+pub mod policy_eval;
+pub mod rl_train;
 pub mod source;
+pub mod stepping_rollouts;
 pub mod split;
 pub mod stairs_dataset;
 pub mod supervisor_eval;
 pub mod testing;
+pub mod walking_rollouts;
 
 use std::collections::BTreeMap;
 
@@ -165,6 +170,11 @@ pub fn registry() -> Vec<Box<dyn DynStage>> {
         kind::<testing::Sleep>(),
         kind::<testing::Synth>(),
         kind::<testing::Scale>(),
+        kind::<stepping_rollouts::SteppingRollouts>(),
+        kind::<walking_rollouts::WalkingRollouts>(),
+        kind::<rl_train::RlTrain>(),
+        kind::<policy_eval::PolicyEval>(),
+        kind::<gpr_grid::GprGrid>(),
         kind::<split::Split>(),
         kind::<gpc_train::GpcTrain>(),
         kind::<gpc_cv::GpcCv>(),
