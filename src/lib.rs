@@ -6,5 +6,6 @@
 //! [`data`] (Parquet), [`report`] (tables and plots).
 
 pub mod data;
+pub mod report;
 pub mod pipeline;
 pub mod stages;

@@ -1,0 +1,254 @@
+//! Summaries the figures and tables are drawn from: reliability bins
+//! (calibration), grid cells over two variables (success regions), and
+//! per-step mean and spread (seed 000 Fig. 13). Each is deterministic:
+//! inputs are visited in order and results come out sorted.
+
+/// One bin of a reliability diagram.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bin {
+    pub lo: f64,
+    pub hi: f64,
+    pub count: usize,
+    /// Mean predicted probability of the rows in the bin.
+    pub mean_p: f64,
+    /// Observed frequency of the positive class in the bin.
+    pub freq: f64,
+}
+
+/// Equal-width bins of predicted probability on [0, 1] (p = 1 goes in the
+/// last bin); empty bins are left out.
+pub fn reliability(p: &[f64], y: &[bool], bins: usize) -> Vec<Bin> {
+    let bins = bins.max(1);
+    let mut sum_p = vec![0.0; bins];
+    let mut pos = vec![0usize; bins];
+    let mut n = vec![0usize; bins];
+    for (&pi, &yi) in p.iter().zip(y) {
+        let b = ((pi.clamp(0.0, 1.0) * bins as f64) as usize).min(bins - 1);
+        sum_p[b] += pi;
+        n[b] += 1;
+        pos[b] += yi as usize;
+    }
+    (0..bins)
+        .filter(|&b| n[b] > 0)
+        .map(|b| Bin {
+            lo: b as f64 / bins as f64,
+            hi: (b + 1) as f64 / bins as f64,
+            count: n[b],
+            mean_p: sum_p[b] / n[b] as f64,
+            freq: pos[b] as f64 / n[b] as f64,
+        })
+        .collect()
+}
+
+/// Expected calibration error: Σ_b (n_b / n) |freq_b − mean_p_b|.
+pub fn ece(bins: &[Bin]) -> f64 {
+    let n: usize = bins.iter().map(|b| b.count).sum();
+    if n == 0 {
+        return f64::NAN;
+    }
+    bins.iter().map(|b| b.count as f64 * (b.freq - b.mean_p).abs()).sum::<f64>() / n as f64
+}
+
+/// How values of one variable map to grid cells: the distinct values
+/// themselves when there are few (the stair data is gridded), else `bins`
+/// equal-width bins over the range.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Axis {
+    Distinct(Vec<f64>),
+    Bins { lo: f64, hi: f64, n: usize },
+}
+
+impl Axis {
+    /// Distinct values if there are at most `max_distinct`, else `bins` bins.
+    pub fn from_values(v: &[f64], max_distinct: usize, bins: usize) -> Axis {
+        let mut d: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        d.sort_by(f64::total_cmp);
+        d.dedup_by(|a, b| (*a - *b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1.0));
+        if d.len() <= max_distinct || d.len() < 2 {
+            Axis::Distinct(d)
+        } else {
+            Axis::Bins { lo: d[0], hi: d[d.len() - 1], n: bins.max(1) }
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        match self {
+            Axis::Distinct(d) => d.len(),
+            Axis::Bins { n, .. } => *n,
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Cell centres, ascending.
+    pub fn centres(&self) -> Vec<f64> {
+        match self {
+            Axis::Distinct(d) => d.clone(),
+            Axis::Bins { lo, hi, n } => (0..*n).map(|i| lo + (hi - lo) * (i as f64 + 0.5) / *n as f64).collect(),
+        }
+    }
+
+    /// Cell edges (len + 1 values), for drawing: midpoints between distinct
+    /// values, extended by half a spacing at the ends.
+    pub fn edges(&self) -> Vec<f64> {
+        match self {
+            Axis::Distinct(d) if d.len() == 1 => vec![d[0] - 0.5, d[0] + 0.5],
+            Axis::Distinct(d) if d.is_empty() => vec![],
+            Axis::Distinct(d) => {
+                let mut e = vec![d[0] - 0.5 * (d[1] - d[0])];
+                e.extend(d.windows(2).map(|w| 0.5 * (w[0] + w[1])));
+                let m = d.len();
+                e.push(d[m - 1] + 0.5 * (d[m - 1] - d[m - 2]));
+                e
+            }
+            Axis::Bins { lo, hi, n } => (0..=*n).map(|i| lo + (hi - lo) * i as f64 / *n as f64).collect(),
+        }
+    }
+
+    /// The cell of value `x`, or `None` outside the axis.
+    pub fn cell(&self, x: f64) -> Option<usize> {
+        if !x.is_finite() {
+            return None;
+        }
+        match self {
+            Axis::Distinct(d) => {
+                // nearest distinct value, within half a spacing
+                let e = self.edges();
+                if d.is_empty() || x < e[0] || x > e[e.len() - 1] {
+                    return None;
+                }
+                Some(e[1..e.len() - 1].iter().take_while(|&&b| x >= b).count())
+            }
+            Axis::Bins { lo, hi, n } => {
+                if x < *lo || x > *hi {
+                    return None;
+                }
+                if hi <= lo {
+                    return Some(0);
+                }
+                Some((((x - lo) / (hi - lo) * *n as f64) as usize).min(n - 1))
+            }
+        }
+    }
+}
+
+/// The fraction of `flag` per cell of (`ax`, `ay`): `z[i][j]` for x cell i,
+/// y cell j; `None` for empty cells.
+pub fn grid_fraction(x: &[f64], y: &[f64], flag: &[bool], ax: &Axis, ay: &Axis) -> Vec<Vec<Option<f64>>> {
+    let (nx, ny) = (ax.len(), ay.len());
+    let mut pos = vec![vec![0usize; ny]; nx];
+    let mut n = vec![vec![0usize; ny]; nx];
+    for ((&xi, &yi), &f) in x.iter().zip(y).zip(flag) {
+        if let (Some(i), Some(j)) = (ax.cell(xi), ay.cell(yi)) {
+            n[i][j] += 1;
+            pos[i][j] += f as usize;
+        }
+    }
+    (0..nx).map(|i| (0..ny).map(|j| (n[i][j] > 0).then(|| pos[i][j] as f64 / n[i][j] as f64)).collect()).collect()
+}
+
+/// Mean and sample standard deviation (0 for one value, NaN for none).
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (m, var.sqrt())
+}
+
+/// One step of a per-step summary.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepStat {
+    pub k: i64,
+    pub mean: f64,
+    pub std: f64,
+    pub n: usize,
+}
+
+/// Mean and spread over seeds of `v` at each step `k`, ascending in k.
+pub fn per_step(k: &[i64], v: &[f64]) -> Vec<StepStat> {
+    let mut by: std::collections::BTreeMap<i64, Vec<f64>> = std::collections::BTreeMap::new();
+    for (&ki, &vi) in k.iter().zip(v) {
+        by.entry(ki).or_default().push(vi);
+    }
+    by.into_iter()
+        .map(|(k, vals)| {
+            let (mean, std) = mean_std(&vals);
+            StepStat { k, mean, std, n: vals.len() }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reliability_bins_by_hand() {
+        let p = [0.05, 0.15, 0.12, 0.95, 1.0, 0.55];
+        let y = [false, true, false, true, true, false];
+        let b = reliability(&p, &y, 10);
+        assert_eq!(b.len(), 4);
+        assert_eq!((b[0].count, b[0].freq), (1, 0.0));
+        assert_eq!(b[1].count, 2);
+        assert!((b[1].mean_p - 0.135).abs() < 1e-12 && (b[1].freq - 0.5).abs() < 1e-12);
+        assert_eq!((b[2].lo, b[2].count, b[2].freq), (0.5, 1, 0.0));
+        // p = 1 lands in the last bin
+        assert_eq!((b[3].lo, b[3].count, b[3].freq), (0.9, 2, 1.0));
+        // ECE = (1·0.05 + 2·0.365 + 1·0.55 + 2·0.025) / 6
+        let want = (0.05 + 2.0 * 0.365 + 0.55 + 2.0 * 0.025) / 6.0;
+        assert!((ece(&b) - want).abs() < 1e-12, "{}", ece(&b));
+    }
+
+    #[test]
+    fn perfectly_calibrated_predictions_have_zero_ece() {
+        // one bin, frequency 1/4 = mean probability
+        let p = vec![0.25; 40];
+        let y: Vec<bool> = (0..40).map(|i| i % 4 == 0).collect();
+        let b = reliability(&p, &y, 4);
+        assert_eq!(b.len(), 1);
+        assert!(ece(&b).abs() < 1e-12);
+    }
+
+    #[test]
+    fn axis_distinct_and_bins() {
+        let a = Axis::from_values(&[0.3, 0.1, 0.2, 0.1, 0.3], 5, 4);
+        assert_eq!(a, Axis::Distinct(vec![0.1, 0.2, 0.3]));
+        assert_eq!(a.cell(0.1), Some(0));
+        assert_eq!(a.cell(0.16), Some(1));
+        assert_eq!(a.cell(0.34), Some(2));
+        assert_eq!(a.cell(0.36), None);
+        let e = a.edges();
+        assert!((e[0] - 0.05).abs() < 1e-12 && (e[3] - 0.35).abs() < 1e-12);
+        let b = Axis::from_values(&[0.0, 0.1, 0.2, 0.3, 0.4, 1.0], 3, 4);
+        assert_eq!(b, Axis::Bins { lo: 0.0, hi: 1.0, n: 4 });
+        assert_eq!((b.cell(0.0), b.cell(0.26), b.cell(1.0), b.cell(1.1)), (Some(0), Some(1), Some(3), None));
+        assert_eq!(b.centres(), vec![0.125, 0.375, 0.625, 0.875]);
+    }
+
+    #[test]
+    fn grid_fraction_counts_per_cell() {
+        let ax = Axis::Distinct(vec![0.0, 1.0]);
+        let ay = Axis::Distinct(vec![0.0, 1.0]);
+        let x = [0.0, 0.0, 1.0, 1.0, 0.0];
+        let y = [0.0, 0.0, 0.0, 0.0, 1.0];
+        let f = [true, false, true, true, false];
+        let z = grid_fraction(&x, &y, &f, &ax, &ay);
+        assert_eq!(z, vec![vec![Some(0.5), Some(0.0)], vec![Some(1.0), None]]);
+    }
+
+    #[test]
+    fn per_step_mean_and_sample_std() {
+        let k = [2, 1, 1, 2];
+        let v = [4.0, 1.0, 3.0, 4.0];
+        let s = per_step(&k, &v);
+        assert_eq!(s.len(), 2);
+        assert_eq!((s[0].k, s[0].mean, s[0].n), (1, 2.0, 2));
+        assert!((s[0].std - 2f64.sqrt()).abs() < 1e-12);
+        assert_eq!((s[1].mean, s[1].std), (4.0, 0.0));
+    }
+}
