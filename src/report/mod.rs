@@ -18,8 +18,11 @@
 //! - [`facts`]: the run-facts section.
 
 pub mod contour;
+pub mod facts;
+pub mod load;
 pub mod markdown;
 pub mod plot;
+pub mod sections;
 pub mod stats;
 
 use std::path::PathBuf;

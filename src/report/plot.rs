@@ -180,6 +180,8 @@ pub struct Heatmap {
     pub y_edges: Vec<f64>,
     pub z: Vec<Vec<Option<f64>>>,
     pub z_range: (f64, f64),
+    /// Contour overlays: (legend name, empty for none; segments; palette
+    /// colour index, `usize::MAX` for white).
     pub contours: Vec<(String, Vec<Segment>, usize)>,
 }
 
@@ -229,13 +231,14 @@ pub fn heatmap_svg(h: &Heatmap) -> Result<String, ReportError> {
         chart.draw_series(cells).map_err(|x| e(&x))?;
         for (name, segs, c) in &h.contours {
             let col = if *c == usize::MAX { WHITE } else { colour(*c) };
-            chart
+            let anno = chart
                 .draw_series(segs.iter().map(|(a, b)| PathElement::new(vec![*a, *b], col.stroke_width(3))))
-                .map_err(|x| e(&x))?
-                .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(3)));
+                .map_err(|x| e(&x))?;
+            if !name.is_empty() {
+                anno.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(3)));
+            }
         }
-        if !h.contours.is_empty() {
+        if h.contours.iter().any(|c| !c.0.is_empty()) {
             chart
                 .configure_series_labels()
                 .position(SeriesLabelPosition::UpperRight)

@@ -149,6 +149,20 @@ pub fn grid_fraction(x: &[f64], y: &[f64], flag: &[bool], ax: &Axis, ay: &Axis) 
     (0..nx).map(|i| (0..ny).map(|j| (n[i][j] > 0).then(|| pos[i][j] as f64 / n[i][j] as f64)).collect()).collect()
 }
 
+/// The mean of `v` per cell of (`ax`, `ay`), like [`grid_fraction`] (a gridded surface).
+pub fn grid_mean(x: &[f64], y: &[f64], v: &[f64], ax: &Axis, ay: &Axis) -> Vec<Vec<Option<f64>>> {
+    let (nx, ny) = (ax.len(), ay.len());
+    let mut sum = vec![vec![0.0; ny]; nx];
+    let mut n = vec![vec![0usize; ny]; nx];
+    for ((&xi, &yi), &vi) in x.iter().zip(y).zip(v) {
+        if let (Some(i), Some(j)) = (ax.cell(xi), ay.cell(yi)) {
+            n[i][j] += 1;
+            sum[i][j] += vi;
+        }
+    }
+    (0..nx).map(|i| (0..ny).map(|j| (n[i][j] > 0).then(|| sum[i][j] / n[i][j] as f64)).collect()).collect()
+}
+
 /// Mean and sample standard deviation (0 for one value, NaN for none).
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
     if v.is_empty() {
@@ -239,6 +253,8 @@ mod tests {
         let f = [true, false, true, true, false];
         let z = grid_fraction(&x, &y, &f, &ax, &ay);
         assert_eq!(z, vec![vec![Some(0.5), Some(0.0)], vec![Some(1.0), None]]);
+        let v = [1.0, 3.0, 5.0, 5.0, -1.0];
+        assert_eq!(grid_mean(&x, &y, &v, &ax, &ay), vec![vec![Some(2.0), Some(-1.0)], vec![Some(5.0), None]]);
     }
 
     #[test]
