@@ -175,6 +175,23 @@ impl Default for Options {
 pub struct Report {
     pub markdown: String,
     pub figures: BTreeMap<String, String>,
+    /// Caption of each figure, by file name.
+    pub captions: BTreeMap<String, String>,
+}
+
+impl Report {
+    /// `figures/README.md`: the list of figures with captions (written even
+    /// when there are none, so the figures folder always has content).
+    pub fn figure_index(&self) -> String {
+        let mut s = String::from("# Figures\n\n");
+        if self.figures.is_empty() {
+            s.push_str("No figures: none of the wired inputs has a figure.\n");
+        }
+        for (f, c) in &self.captions {
+            s.push_str(&format!("- [`{f}`]({f}): {c}\n"));
+        }
+        s
+    }
 }
 
 /// Seed 001 Table 1: (controller, EP train, EP test, Laplace train, Laplace test).
@@ -275,6 +292,7 @@ struct Builder<'a> {
     opts: &'a Options,
     md: String,
     figures: BTreeMap<String, String>,
+    captions: BTreeMap<String, String>,
     toc: Vec<String>,
 }
 
@@ -294,6 +312,7 @@ impl<'a> Builder<'a> {
     fn figure(&mut self, file: &str, caption: &str, svg: String) {
         self.md.push_str(&format!("![{caption}](figures/{file})\n\n"));
         self.figures.insert(file.to_string(), svg);
+        self.captions.insert(file.to_string(), caption.to_string());
     }
     fn metrics_of(&self, kind: MetricsKind) -> Vec<&'a StageMetrics> {
         self.inputs.metrics.iter().filter(|m| metrics_kind(&m.metrics) == kind).collect()
@@ -302,7 +321,7 @@ impl<'a> Builder<'a> {
 
 /// Builds every section whose inputs are present.
 pub fn build(inputs: &Inputs, opts: &Options) -> Result<Report, ReportError> {
-    let mut b = Builder { inputs, opts, md: String::new(), figures: BTreeMap::new(), toc: Vec::new() };
+    let mut b = Builder { inputs, opts, md: String::new(), figures: BTreeMap::new(), captions: BTreeMap::new(), toc: Vec::new() };
     classifiers(&mut b);
     stair_dataset(&mut b)?;
     calibration(&mut b)?;
@@ -324,7 +343,7 @@ pub fn build(inputs: &Inputs, opts: &Options) -> Result<Report, ReportError> {
     } else {
         head.push_str("No result inputs are wired.\n\n");
     }
-    Ok(Report { markdown: head + &b.md, figures: b.figures })
+    Ok(Report { markdown: head + &b.md, figures: b.figures, captions: b.captions })
 }
 
 /// GitHub's heading anchor: lower case, spaces to `-`, punctuation dropped.

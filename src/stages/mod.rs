@@ -7,6 +7,7 @@
 //! temporary output paths and moves the results into place on success.
 
 pub mod params;
+pub mod report;
 pub mod source;
 pub mod testing;
 
@@ -156,6 +157,7 @@ pub fn registry() -> Vec<Box<dyn DynStage>> {
         kind::<testing::Sleep>(),
         kind::<testing::Synth>(),
         kind::<testing::Scale>(),
+        kind::<report::Report>(),
     ]
 }
 
