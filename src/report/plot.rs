@@ -76,11 +76,28 @@ pub struct XyPlot {
     /// Fixed ranges; `None` = the data range with a margin.
     pub x_range: Option<(f64, f64)>,
     pub y_range: Option<(f64, f64)>,
+    /// The x axis counts (iterations, sections): label integers only.
+    pub integer_x: bool,
 }
 
 fn err(figure: &str) -> impl Fn(&dyn std::fmt::Display) -> ReportError + '_ {
     move |e| ReportError::Plot { figure: figure.to_string(), message: e.to_string() }
 }
+
+/// A tick label: at most 4 decimals, trailing zeros dropped, no `-0`.
+pub fn tick(v: f64) -> String {
+    let s = format!("{v:.4}");
+    let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s };
+    if s == "-0" { "0".into() } else { s }
+}
+
+/// A tick label on an integer axis (iterations, sections): blank between integers.
+pub fn int_tick(v: f64) -> String {
+    if (v - v.round()).abs() < 1e-9 { tick(v.round()) } else { String::new() }
+}
+
+const LABEL_FONT: (&str, u32) = ("sans-serif", 13);
+const DESC_FONT: (&str, u32) = ("sans-serif", 14);
 
 /// The range of `v` widened by 5 % (or ±0.5 when flat); (0, 1) when empty.
 pub fn padded_range(v: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -125,7 +142,19 @@ pub fn xy_svg(p: &XyPlot) -> Result<String, ReportError> {
             .y_label_area_size(64)
             .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
             .map_err(|x| e(&x))?;
-        chart.configure_mesh().x_desc(&p.x_label).y_desc(&p.y_label).light_line_style(WHITE).draw().map_err(|x| e(&x))?;
+        let xf = |v: &f64| if p.integer_x { int_tick(*v) } else { tick(*v) };
+        let yf = |v: &f64| tick(*v);
+        chart
+            .configure_mesh()
+            .x_desc(&p.x_label)
+            .y_desc(&p.y_label)
+            .x_label_formatter(&xf)
+            .y_label_formatter(&yf)
+            .label_style(LABEL_FONT)
+            .axis_desc_style(DESC_FONT)
+            .light_line_style(WHITE)
+            .draw()
+            .map_err(|x| e(&x))?;
         for s in &p.series {
             if let Some(band) = &s.band {
                 let mut poly: Vec<(f64, f64)> = band.iter().map(|b| (b.0, b.2)).collect();
@@ -134,12 +163,12 @@ pub fn xy_svg(p: &XyPlot) -> Result<String, ReportError> {
             }
         }
         for (y, name) in &p.hlines {
-            let grey = RGBColor(120, 120, 120);
+            let grey = RGBColor(90, 90, 90);
             chart
-                .draw_series(LineSeries::new(vec![(xr.0, *y), (xr.1, *y)], grey.stroke_width(1)))
+                .draw_series(DashedLineSeries::new(vec![(xr.0, *y), (xr.1, *y)], 8, 5, grey.stroke_width(2)))
                 .map_err(|x| e(&x))?
                 .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], grey.stroke_width(1)));
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], grey.stroke_width(2)));
         }
         for s in &p.series {
             let c = colour(s.colour);
@@ -217,7 +246,18 @@ pub fn heatmap_svg(h: &Heatmap) -> Result<String, ReportError> {
             .y_label_area_size(64)
             .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
             .map_err(|x| e(&x))?;
-        chart.configure_mesh().x_desc(&h.x_label).y_desc(&h.y_label).disable_mesh().draw().map_err(|x| e(&x))?;
+        let f = |v: &f64| tick(*v);
+        chart
+            .configure_mesh()
+            .x_desc(&h.x_label)
+            .y_desc(&h.y_label)
+            .x_label_formatter(&f)
+            .y_label_formatter(&f)
+            .label_style(LABEL_FONT)
+            .axis_desc_style(DESC_FONT)
+            .disable_mesh()
+            .draw()
+            .map_err(|x| e(&x))?;
         let mut cells = Vec::new();
         for (i, row) in h.z.iter().enumerate() {
             for (j, z) in row.iter().enumerate() {
@@ -239,10 +279,11 @@ pub fn heatmap_svg(h: &Heatmap) -> Result<String, ReportError> {
             }
         }
         if h.contours.iter().any(|c| !c.0.is_empty()) {
+            // grey behind the legend, so a white contour's sample shows
             chart
                 .configure_series_labels()
                 .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
+                .background_style(RGBColor(170, 170, 170).mix(0.9))
                 .border_style(BLACK)
                 .draw()
                 .map_err(|x| e(&x))?;
@@ -262,7 +303,18 @@ fn colour_bar(area: &DrawingArea<SVGBackend, Shift>, label: &str, (z0, z1): (f64
         .y_label_area_size(56)
         .build_cartesian_2d(0.0..1.0, z0..z1)
         .map_err(|x| x.to_string())?;
-    chart.configure_mesh().disable_x_axis().disable_mesh().y_desc(label).y_labels(6).draw().map_err(|x| x.to_string())?;
+    let f = |v: &f64| tick(*v);
+    chart
+        .configure_mesh()
+        .disable_x_axis()
+        .disable_mesh()
+        .y_desc(label)
+        .y_labels(6)
+        .y_label_formatter(&f)
+        .label_style(LABEL_FONT)
+        .axis_desc_style(DESC_FONT)
+        .draw()
+        .map_err(|x| x.to_string())?;
     let n = 50;
     chart
         .draw_series((0..n).map(|i| {
@@ -315,6 +367,9 @@ pub fn bar_svg(b: &BarChart) -> Result<String, ReportError> {
             .disable_x_mesh()
             .x_labels(2 * n + 1)
             .x_label_formatter(&fmt)
+            .y_label_formatter(&|v: &f64| tick(*v))
+            .label_style(LABEL_FONT)
+            .axis_desc_style(DESC_FONT)
             .y_desc(&b.y_label)
             .draw()
             .map_err(|x| e(&x))?;
@@ -480,6 +535,12 @@ pub(crate) mod tests {
         for c in ["walk", "ep", "oracle"] {
             assert!(svg.lines().any(|l| l.trim() == c), "category label {c} drawn");
         }
+    }
+
+    #[test]
+    fn tick_labels() {
+        assert_eq!((tick(0.0), tick(-0.00001), tick(0.05), tick(-0.1), tick(12.0)), ("0".into(), "0".into(), "0.05".into(), "-0.1".into(), "12".into()));
+        assert_eq!((int_tick(2.0), int_tick(2.5)), ("2".into(), String::new()));
     }
 
     #[test]

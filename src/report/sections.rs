@@ -509,9 +509,14 @@ fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
                     hy.push(tp.height[r]);
                     pos.push(prob >= 0.5);
                 }
-                let zp = stats::grid_fraction(&dx, &hy, &pos, &ax, &ay);
+                // on the test rows' own grid: a split need not cover every cell of the data
+                let (tx, ty) = (
+                    Axis::from_values(&dx, b.opts.max_distinct, b.opts.grid_bins),
+                    Axis::from_values(&hy, b.opts.max_distinct, b.opts.grid_bins),
+                );
+                let zp = stats::grid_fraction(&dx, &hy, &pos, &tx, &ty);
                 let colour = if p.method == "ep" { 1 } else { 3 };
-                contours.push((format!("{} p = 0.5", method_display(&p.method)), level_segments(&xc, &yc, &zp, 0.5), colour));
+                contours.push((format!("{} p = 0.5", method_display(&p.method)), level_segments(&tx.centres(), &ty.centres(), &zp, 0.5), colour));
             }
             let h = Heatmap {
                 title: format!("{}: success over stair distance and height", display(c)),
@@ -594,6 +599,7 @@ fn calibration(b: &mut Builder) -> Result<(), ReportError> {
             hlines: vec![],
             x_range: Some((0.0, 1.0)),
             y_range: Some((0.0, 1.0)),
+            integer_x: false,
         };
         figs.push((format!("calibration_{c}.svg"), format!("reliability of the {} classifiers", display(&c)), plot::xy_svg(&plot)?));
     }
@@ -792,6 +798,7 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
             x_label: "section k".into(),
             y_label: task.step_label().into(),
             series,
+            integer_x: true,
             ..Default::default()
         };
         b.figure(&format!("{}_per_step.svg", task.name()), what, plot::xy_svg(&plot)?);
@@ -810,6 +817,7 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
             hlines: vec![(task.seed_result(), seed_label.into())],
             x_range: None,
             y_range: None,
+            integer_x: true,
         };
         b.para(&format!("Learning curve: {} after each iteration (0 = the nominal pattern), and the final metrics beside the seed's result.", task.metric_label()));
         b.figure(&format!("{}_learning_curve.svg", task.name()), "learning curve", plot::xy_svg(&plot)?);
@@ -830,6 +838,7 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
             x_label: "episode".into(),
             y_label: "return".into(),
             series: vec![Series::new(&c.stage, c.episode.iter().zip(&c.ret).map(|(e, r)| (*e as f64, *r)).collect(), Mark::Line, ci)],
+            integer_x: true,
             ..Default::default()
         };
         let file = if curves.len() > 1 { format!("{}_rl_curve_{ci}.svg", task.name()) } else { format!("{}_rl_curve.svg", task.name()) };
