@@ -286,7 +286,7 @@ fn every_section_appears_with_tables_from_its_inputs() {
     assert_eq!(lines[i + 2], "| walk | 10 | 0.200 | 2.90 | 8 |");
     assert_eq!(lines[i + 7], "| oracle | 10 | 0.700 | 4.40 | 3 |");
     // stepping learning curve beside the seed's 0.12°
-    assert!(lines.contains(&"| 1 | 1 | 0.150 ± 0.030 | 0 | 0.12 deg |"));
+    assert!(lines.contains(&"| 1 | 1 | 0.150 ± 0.030 | 0 | 0.12° |"));
     // run facts: wall time and fingerprint from the state files, timings from the metrics
     assert!(lines.contains(&"| `gpc@success_walk,ep` | gpc_train | 2.50 | `0000000000000000` | 2026-12-14T20:00:00Z |"), "{readme}");
     assert!(lines.contains(&"| `gpc@success_walk,ep` | `fit_seconds` | 1.25 |"));

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use super::markdown::{fixed, MdTable};
+use super::markdown::{fixed, Align, MdTable};
 use crate::pipeline::state::{load_state, Dirs};
 
 /// What the engine recorded about one upstream stage (fields absent when it has no state).
@@ -58,6 +58,8 @@ pub fn render(facts: &[StageFact], timings: &[(String, String, f64)], threads: u
     ));
     if !facts.is_empty() {
         let mut t = MdTable::new(&["stage", "kind", "wall time (s)", "fingerprint", "finished at"]).labels(2);
+        t.align[3] = Align::Left;
+        t.align[4] = Align::Left;
         for f in facts {
             let fp = f.fingerprint.as_deref().map(|x| format!("`{}`", &x[..x.len().min(16)])).unwrap_or_else(|| "—".into());
             t.push(vec![
@@ -103,6 +105,7 @@ mod tests {
         let s = render(&facts, &[("gpc@success_walk,ep".into(), "fit_seconds".into(), 3.14159)], 2, "abc123");
         let l: Vec<&str> = s.lines().collect();
         assert_eq!(l[0], "## Run facts");
+        assert!(l.contains(&"|---|---|---:|---|---|"));
         assert!(l.contains(&"Report built with 2 rayon threads at git commit `abc123`."));
         assert!(l.contains(&"| `gpc@success_walk,ep` | gpc_train | 12.35 | `0123456789abcdef` | 2026-12-14T20:00:00Z |"));
         assert!(l.contains(&"| `never` | — | — | — | — |"));

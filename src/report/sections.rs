@@ -620,6 +620,14 @@ struct PolicyRow {
     falls: Option<f64>,
 }
 
+/// `ep` → `supervisor (EP)`; controllers as [`display`].
+fn policy_display(p: &str) -> String {
+    match p {
+        "ep" | "laplace" => format!("supervisor ({})", method_display(p)),
+        other => display(other),
+    }
+}
+
 fn policy_rank(p: &str) -> (usize, String) {
     (POLICIES.iter().position(|s| *s == p).unwrap_or(POLICIES.len()), p.to_string())
 }
@@ -667,10 +675,10 @@ fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     let rows: Vec<PolicyRow> = rows.into_values().collect();
     let mut t = MdTable::new(&["policy", "courses", "completion rate", "mean stairs climbed", "falls"]);
     for r in &rows {
-        t.push(vec![display(&r.policy), count(r.courses), fixed(r.completion, 3), fixed(r.stairs, 2), count(r.falls)]);
+        t.push(vec![policy_display(&r.policy), count(r.courses), fixed(r.completion, 3), fixed(r.stairs, 2), count(r.falls)]);
     }
     b.table(&t);
-    let cats: Vec<String> = rows.iter().map(|r| display(&r.policy)).collect();
+    let cats: Vec<String> = rows.iter().map(|r| policy_display(&r.policy)).collect();
     let completion = BarChart {
         title: "supervisor: completion rate per policy".into(),
         y_label: "fraction of courses completed".into(),
@@ -789,8 +797,7 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
             Task::Walking => "walking speed per step",
         };
         b.para(&format!(
-            "{} before and after learning (seed 000 {}): mean over evaluation seeds at each section k, shaded ± one standard deviation.",
-            capitalise(what),
+            "Before and after learning, {what} (seed 000 {}): mean over evaluation seeds at each section k, shaded ± one standard deviation.",
             if task == Task::Stepping { "Fig. 13" } else { "Fig. 11" }
         ));
         let plot = XyPlot {
@@ -827,7 +834,11 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
         };
         let mut t = MdTable::new(&["iteration", "stages", &format!("{} ({unit})", task.metric()), "falls", "seed 000"]);
         for p in &points {
-            let seed = if p.0 == 1 { format!("{} {unit}", task.seed_result()) } else { String::new() };
+            let seed = match (p.0, task) {
+                (1, Task::Stepping) => format!("{}°", task.seed_result()),
+                (1, Task::Walking) => format!("{} m/s", task.seed_result()),
+                _ => String::new(),
+            };
             t.push(vec![p.0.to_string(), p.4.to_string(), pm(Some(p.1), Some(p.2), d), count(Some(p.3)), seed]);
         }
         b.table(&t);
@@ -853,14 +864,6 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
         b.figure(&file, "actor-critic learning curve", plot::xy_svg(&plot)?);
     }
     Ok(())
-}
-
-fn capitalise(s: &str) -> String {
-    let mut c = s.chars();
-    match c.next() {
-        Some(f) => f.to_uppercase().collect::<String>() + c.as_str(),
-        None => String::new(),
-    }
 }
 
 /// A metric value: integers as integers, else 4 significant digits.
@@ -977,7 +980,7 @@ pub(crate) mod tests {
         let r = build(&Inputs { metrics: vec![m], ..Default::default() }, &Options::default()).unwrap();
         let l = lines_of(&r.markdown);
         let i = l.iter().position(|x| x.starts_with("| policy |")).unwrap();
-        assert_eq!(&l[i + 2..i + 5], &["| walk | — | 0.500 | 2.50 | 2 |", "| ep | — | 0.750 | 3.50 | 1 |", "| oracle | — | 0.250 | 1.50 | 3 |"]);
+        assert_eq!(&l[i + 2..i + 5], &["| walk | — | 0.500 | 2.50 | 2 |", "| supervisor (EP) | — | 0.750 | 3.50 | 1 |", "| oracle | — | 0.250 | 1.50 | 3 |"]);
         assert_eq!(r.figures.keys().collect::<Vec<_>>(), ["supervisor_completion.svg", "supervisor_stairs.svg"]);
     }
 
@@ -993,7 +996,7 @@ pub(crate) mod tests {
         let r = build(&Inputs { courses: vec![c], ..Default::default() }, &Options::default()).unwrap();
         let l = lines_of(&r.markdown);
         assert!(l.contains(&"| walk | 2 | 0.000 | 0.50 | 2 |"));
-        assert!(l.contains(&"| ep | 2 | 0.500 | 3.50 | 1 |"));
+        assert!(l.contains(&"| supervisor (EP) | 2 | 0.500 | 3.50 | 1 |"));
     }
 
     fn policy(stage: &str, task: Task, it: f64, mean: f64, std: f64, falls: f64) -> StageMetrics {
@@ -1014,7 +1017,7 @@ pub(crate) mod tests {
         let l = lines_of(&r.markdown);
         assert!(l.contains(&"| iteration | stages | mean_abs_roll_error_deg (deg) | falls | seed 000 |"));
         assert!(l.contains(&"| 0 | 1 | 1.234 ± 0.500 | 2 |  |"), "{}", r.markdown);
-        assert!(l.contains(&"| 1 | 1 | 0.153 ± 0.021 | 0 | 0.12 deg |"));
+        assert!(l.contains(&"| 1 | 1 | 0.153 ± 0.021 | 0 | 0.12° |"));
         assert!(l.contains(&"| 1 | 1 | 0.138 ± 0.004 | 0 | 0.14 m/s |"));
         assert!(r.figures.contains_key("stepping_learning_curve.svg") && r.figures.contains_key("walking_learning_curve.svg"));
         let svg = &r.figures["stepping_learning_curve.svg"];
@@ -1121,6 +1124,7 @@ pub(crate) mod tests {
         // per-step: two series of 2 steps, 2 bands
         assert_eq!(a.figures["stepping_per_step.svg"].matches("<polygon").count(), 2);
         assert_eq!(crate::report::plot::tests::polyline_lengths(&a.figures["walking_rl_curve.svg"]).iter().filter(|&&n| n == 10).count(), 1);
-        assert!(a.markdown.contains("- [Stepping (seed 000 Figs. 1213)](#stepping-seed-000-figs-1213)") || a.markdown.contains("](#stepping-seed-000-figs-"));
+        // GitHub anchors drop punctuation (the en dash too)
+        assert!(a.markdown.contains("- [Stepping (seed 000 Figs. 12–13)](#stepping-seed-000-figs-1213)\n"), "{}", a.markdown);
     }
 }
