@@ -102,14 +102,14 @@ mod tests {
             },
             StageFact { stage: "never".into(), kind: None, seconds: None, fingerprint: None, finished_at: None, problem: None },
         ];
-        let s = render(&facts, &[("gpc@success_walk,ep".into(), "fit_seconds".into(), 3.14159)], 2, "abc123");
+        let s = render(&facts, &[("gpc@success_walk,ep".into(), "fit_seconds".into(), 3.14659)], 2, "abc123");
         let l: Vec<&str> = s.lines().collect();
         assert_eq!(l[0], "## Run facts");
         assert!(l.contains(&"|---|---|---:|---|---|"));
         assert!(l.contains(&"Report built with 2 rayon threads at git commit `abc123`."));
         assert!(l.contains(&"| `gpc@success_walk,ep` | gpc_train | 12.35 | `0123456789abcdef` | 2026-12-14T20:00:00Z |"));
         assert!(l.contains(&"| `never` | — | — | — | — |"));
-        assert!(l.contains(&"| `gpc@success_walk,ep` | `fit_seconds` | 3.14 |"));
+        assert!(l.contains(&"| `gpc@success_walk,ep` | `fit_seconds` | 3.15 |"));
     }
 
     #[test]

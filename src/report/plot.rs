@@ -426,7 +426,7 @@ pub(crate) mod tests {
             let end = rest.find('>').ok_or("unclosed tag")?;
             let tag = &rest[1..end];
             rest = &rest[end + 1..];
-            if tag.matches('"').count() % 2 != 0 {
+            if !tag.matches('"').count().is_multiple_of(2) {
                 return Err(format!("unbalanced quotes in <{tag}>"));
             }
             if let Some(name) = tag.strip_prefix('/') {

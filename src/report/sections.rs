@@ -444,7 +444,7 @@ fn classifiers(b: &mut Builder) {
 }
 
 /// The test points of predictions table `i`: the single shared table, or the i-th.
-fn test_points<'a>(inputs: &'a Inputs, i: usize) -> Option<&'a StairPoints> {
+fn test_points(inputs: &Inputs, i: usize) -> Option<&StairPoints> {
     match inputs.test_data.len() {
         0 => None,
         1 => inputs.test_data.first(),
