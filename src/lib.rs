@@ -6,6 +6,8 @@
 //! [`data`] (Parquet), [`report`] (tables and plots).
 
 pub mod data;
-pub mod report;
+pub mod gp;
 pub mod pipeline;
+pub mod report;
+pub mod sim;
 pub mod stages;

@@ -6,9 +6,16 @@
 //! [`StageCtx`]. Stages know nothing about caching: the engine gives them
 //! temporary output paths and moves the results into place on success.
 
+pub mod gpc_cv;
+pub mod gpc_train;
+pub mod gpr_cv;
+pub mod gpr_train;
 pub mod params;
 pub mod report;
 pub mod source;
+pub mod split;
+pub mod stairs_dataset;
+pub mod supervisor_eval;
 pub mod testing;
 
 use std::collections::BTreeMap;
@@ -154,9 +161,16 @@ pub fn kind<S: Stage>() -> Box<dyn DynStage> {
 pub fn registry() -> Vec<Box<dyn DynStage>> {
     vec![
         kind::<source::Source>(),
+        kind::<stairs_dataset::StairsDataset>(),
+        kind::<supervisor_eval::SupervisorEval>(),
         kind::<testing::Sleep>(),
         kind::<testing::Synth>(),
         kind::<testing::Scale>(),
+        kind::<split::Split>(),
+        kind::<gpc_train::GpcTrain>(),
+        kind::<gpc_cv::GpcCv>(),
+        kind::<gpr_train::GprTrain>(),
+        kind::<gpr_cv::GprCv>(),
         kind::<report::Report>(),
     ]
 }
@@ -196,7 +210,7 @@ pub fn describe(only: Option<&str>, md: bool) -> Result<String, String> {
                     "| `{}` | `{}` | {} | {} | {} |\n",
                     d.name,
                     d.ty.replace(' ', ""),
-                    d.default.map(|x| format!("`{x}`")).unwrap_or_else(|| "required".into()),
+                    d.default.as_ref().map(|x| format!("`{x}`")).unwrap_or_else(|| "required".into()),
                     d.unit,
                     d.doc
                 ));
@@ -214,7 +228,7 @@ pub fn describe(only: Option<&str>, md: bool) -> Result<String, String> {
                     "  param  {:<22} {} = {}{unit}: {}\n",
                     d.name,
                     d.ty.replace(' ', ""),
-                    d.default.unwrap_or("(required)"),
+                    d.default.as_deref().unwrap_or("(required)"),
                     d.doc
                 ));
             }
