@@ -75,7 +75,7 @@ pub fn render(facts: &[StageFact], timings: &[(String, String, f64)], threads: u
     }
     if !timings.is_empty() {
         s.push_str("Timings the stages report among their metrics:\n\n");
-        let mut t = MdTable::new(&["stage", "metric", "seconds"]).labels(2);
+        let mut t = MdTable::new(&["stage", "metric", "value"]).labels(2);
         for (st, m, v) in timings {
             t.push(vec![format!("`{st}`"), format!("`{m}`"), fixed(Some(*v), 2)]);
         }

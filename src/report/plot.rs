@@ -210,8 +210,9 @@ pub struct Heatmap {
     pub z: Vec<Vec<Option<f64>>>,
     pub z_range: (f64, f64),
     /// Contour overlays: (legend name, empty for none; segments; palette
-    /// colour index, `usize::MAX` for white).
-    pub contours: Vec<(String, Vec<Segment>, usize)>,
+    /// colour index, `usize::MAX` for white; line width in px, so that
+    /// coinciding boundaries stay visible: a wide one under a narrow one).
+    pub contours: Vec<(String, Vec<Segment>, usize, u32)>,
 }
 
 /// A perceptually ordered map from [0, 1] to colour (viridis anchors, linearly interpolated).
@@ -269,13 +270,14 @@ pub fn heatmap_svg(h: &Heatmap) -> Result<String, ReportError> {
             }
         }
         chart.draw_series(cells).map_err(|x| e(&x))?;
-        for (name, segs, c) in &h.contours {
+        for (name, segs, c, w) in &h.contours {
             let col = if *c == usize::MAX { WHITE } else { colour(*c) };
+            let w = *w;
             let anno = chart
-                .draw_series(segs.iter().map(|(a, b)| PathElement::new(vec![*a, *b], col.stroke_width(3))))
+                .draw_series(segs.iter().map(|(a, b)| PathElement::new(vec![*a, *b], col.stroke_width(w))))
                 .map_err(|x| e(&x))?;
             if !name.is_empty() {
-                anno.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(3)));
+                anno.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(w)));
             }
         }
         if h.contours.iter().any(|c| !c.0.is_empty()) {
@@ -500,7 +502,7 @@ pub(crate) mod tests {
             y_edges: vec![0.0, 1.0, 2.0],
             z: vec![vec![Some(0.0), Some(1.0)], vec![None, Some(0.5)], vec![Some(0.2), Some(0.9)]],
             z_range: (0.0, 1.0),
-            contours: vec![("EP".into(), vec![((0.5, 0.5), (1.5, 1.5)), ((1.5, 1.5), (2.5, 1.0))], 0)],
+            contours: vec![("EP".into(), vec![((0.5, 0.5), (1.5, 1.5)), ((1.5, 1.5), (2.5, 1.0))], 0, 3)],
         };
         let svg = heatmap_svg(&h).unwrap();
         check_xml(&svg).unwrap();

@@ -487,7 +487,7 @@ fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
         for (label, v) in &st.labels {
             let c = controller_of(label);
             let z = stats::grid_fraction(&pts.distance, &pts.height, v, &ax, &ay);
-            let mut contours = vec![("data: 50 % success".to_string(), level_segments(&xc, &yc, &z, 0.5), usize::MAX)];
+            let mut contours = vec![("data: 50 % success".to_string(), level_segments(&xc, &yc, &z, 0.5), usize::MAX, 3)];
             let mut preds: Vec<(usize, &Predictions)> = inputs.predictions.iter().enumerate().filter(|(_, p)| p.label == *label).collect();
             preds.sort_by_key(|(_, p)| method_rank(&p.method));
             for (pi, p) in preds {
@@ -515,8 +515,9 @@ fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
                     Axis::from_values(&hy, b.opts.max_distinct, b.opts.grid_bins),
                 );
                 let zp = stats::grid_fraction(&dx, &hy, &pos, &tx, &ty);
-                let colour = if p.method == "ep" { 1 } else { 3 };
-                contours.push((format!("{} p = 0.5", method_display(&p.method)), level_segments(&tx.centres(), &ty.centres(), &zp, 0.5), colour));
+                // EP wide, Laplace narrow on top: where the two boundaries coincide both show
+                let (colour, width) = if p.method == "ep" { (1, 6) } else { (3, 2) };
+                contours.push((format!("{} p = 0.5", method_display(&p.method)), level_segments(&tx.centres(), &ty.centres(), &zp, 0.5), colour, width));
             }
             let h = Heatmap {
                 title: format!("{}: success over stair distance and height", display(c)),
@@ -746,7 +747,7 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
         let contours = (1..levels)
             .map(|i| {
                 let c = lo + (hi - lo) * i as f64 / levels as f64;
-                (String::new(), level_segments(&xc, &yc, &z, c), usize::MAX)
+                (String::new(), level_segments(&xc, &yc, &z, c), usize::MAX, 2)
             })
             .collect();
         let target = g.target.clone().unwrap_or_else(|| "target".into());
@@ -1090,8 +1091,8 @@ pub(crate) mod tests {
         for name in ["data: 50 % success", "EP p = 0.5", "Laplace p = 0.5"] {
             assert!(svg.contains(name), "{name}");
         }
-        let thick = svg.split("<polyline").skip(1).filter(|t| t.contains("stroke-width=\"3\"")).count();
-        assert_eq!(thick, 3 * 3 + 3);
+        let width = |w: &str| svg.split("<polyline").skip(1).filter(|t| t.contains(&format!("stroke-width=\"{w}\""))).count();
+        assert_eq!((width("3"), width("6"), width("2")), (3 + 1, 3 + 1, 3 + 1));
         // walk's figure: 12 cells; high step has no classifier: one contour only
         assert!(!r.figures["stairs_high_step.svg"].contains("EP p = 0.5"));
     }
