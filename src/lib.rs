@@ -9,5 +9,6 @@ pub mod data;
 pub mod gp;
 pub mod pipeline;
 pub mod rl;
+pub mod report;
 pub mod sim;
 pub mod stages;

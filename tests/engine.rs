@@ -444,3 +444,12 @@ fn identical_stages_under_two_names_compute_once_even_with_jobs() {
     assert_eq!(st, ["cached", "ran"], "the second is restored from the run cache");
     assert_eq!(std::fs::read(ws.path("datasets/x/data.parquet")).unwrap(), std::fs::read(ws.path("datasets/y/data.parquet")).unwrap());
 }
+
+#[test]
+fn force_reruns_only_the_named_stage() {
+    let ws = Ws::new(CHAIN);
+    ws.run_json(&["all"]);
+    let r = ws.run_json(&["b", "--force"]);
+    assert_eq!(["cached", "ran"], ["a", "b"].map(|s| status_of(&r, s)));
+    assert_eq!(r.iter().find(|l| l["stage"] == "b").unwrap()["reason"]["reason"], "forced");
+}

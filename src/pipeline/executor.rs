@@ -152,6 +152,11 @@ pub fn evaluate(
     Freshness::Fresh(st)
 }
 
+/// Whether `inst` is one of the named targets (`all` names every stage).
+fn is_target(inst: &Instance, targets: &[String]) -> bool {
+    targets.is_empty() || targets.iter().any(|t| t == "all" || *t == inst.name || *t == inst.base)
+}
+
 /// The instances needed for `targets` (and everything upstream), in pipeline order.
 pub fn select(p: &Pipeline, targets: &[String]) -> Result<Vec<usize>> {
     if targets.is_empty() || targets.iter().any(|t| t == "all") {
@@ -227,8 +232,9 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
                     continue;
                 }
                 pending.remove(k);
+                let forced = opts.force && is_target(inst, &opts.targets);
                 match evaluate(p, inst, &dirs, workspace, &known, opts.verify) {
-                    Freshness::Fresh(st) if !opts.force => {
+                    Freshness::Fresh(st) if !forced => {
                         known.insert(inst.name.clone(), st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect());
                         let rep = report_of(inst, Status::Cached, None, false, &st, 0.0);
                         on_stage(&rep);
@@ -238,7 +244,7 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
                         let (reason, fp, ih) = match fresh_or_stale {
                             Freshness::Fresh(st) => (Dirty::Forced, Some(st.fingerprint.clone()), Some(st.inputs.clone())),
                             Freshness::Stale { reason, fingerprint, input_hashes } => {
-                                (if opts.force { Dirty::Forced } else { reason }, fingerprint, input_hashes)
+                                (if forced { Dirty::Forced } else { reason }, fingerprint, input_hashes)
                             }
                         };
                         if opts.dry_run {
@@ -277,7 +283,7 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
                         running += 1;
                         scope.spawn(move || {
                             let t0 = Instant::now();
-                            let res = execute(p, inst, &dirs, workspace, &job, opts);
+                            let res = execute(p, inst, &dirs, workspace, &job, opts, forced);
                             let _ = tx.send((idx, job, res, t0.elapsed().as_secs_f64()));
                         });
                     }
@@ -363,11 +369,11 @@ fn report_of(inst: &Instance, status: Status, reason: Option<Dirty>, restored: b
 
 /// Restores from the run cache or runs the stage, then commits. Returns the new state
 /// and whether it was a restore.
-fn execute(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job, opts: &RunOptions) -> Result<(StageState, bool)> {
+fn execute(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job, opts: &RunOptions, forced: bool) -> Result<(StageState, bool)> {
     if is_source(inst) {
         return run_source(p, inst, dirs, ws, job);
     }
-    if !opts.force {
+    if !forced {
         if let Some(st) = try_restore(p, inst, dirs, ws, job)? {
             return Ok((st, true));
         }
@@ -414,7 +420,17 @@ fn execute(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job, opt
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| inst.kind.run(&inst.params, &ctx)));
     let seconds = t0.elapsed().as_secs_f64();
     let metrics = match result {
-        Ok(Ok(m)) => m,
+        Ok(Ok(mut m)) => {
+            // JSON has no NaN: a non-finite metric is dropped (with a warning), not recorded as null.
+            m.retain(|k, v| {
+                let ok = v.is_finite();
+                if !ok {
+                    eprintln!("warning: stage `{}`: metric `{k}` is {v}; not recorded", inst.name);
+                }
+                ok
+            });
+            m
+        }
         Ok(Err(e)) => {
             let _ = fs::remove_dir_all(&tmp);
             return Err(e.context(format!("stage `{}` ({}) failed", inst.name, inst.kind.kind())));

@@ -351,14 +351,14 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
                         r.stage,
                         did_you_mean(&r.stage, &names)
                     )));
-                } else if many {
-                    family
                 } else {
+                    // Instances agreeing on every matrix key both stages share; a list input
+                    // takes all of them, a single input needs exactly one.
                     let matching: Vec<&Instance> = family
                         .into_iter()
                         .filter(|i| i.matrix.iter().all(|(k, v)| me_matrix.get(k).is_none_or(|mv| mv == v)))
                         .collect();
-                    if matching.len() != 1 {
+                    if matching.is_empty() || (!many && matching.len() != 1) {
                         return Err(err(span, format!(
                             "stage `{me_name}`: input `{iname}` = \"{}.{}\" is ambiguous: {} instances match; name one as \"{}@….{}\"",
                             r.stage, r.output, matching.len(), r.stage, r.output

@@ -14,6 +14,7 @@ pub mod gpr_train;
 pub mod params;
 pub mod policy_eval;
 pub mod rl_train;
+pub mod report;
 pub mod source;
 pub mod stepping_rollouts;
 pub mod split;
@@ -164,22 +165,29 @@ pub fn kind<S: Stage>() -> Box<dyn DynStage> {
 /// Every stage kind, in the order `pipeline stages` lists them.
 pub fn registry() -> Vec<Box<dyn DynStage>> {
     vec![
+        // generic
         kind::<source::Source>(),
-        kind::<stairs_dataset::StairsDataset>(),
-        kind::<supervisor_eval::SupervisorEval>(),
-        kind::<testing::Sleep>(),
-        kind::<testing::Synth>(),
-        kind::<testing::Scale>(),
-        kind::<stepping_rollouts::SteppingRollouts>(),
-        kind::<walking_rollouts::WalkingRollouts>(),
-        kind::<rl_train::RlTrain>(),
-        kind::<policy_eval::PolicyEval>(),
-        kind::<gpr_grid::GprGrid>(),
         kind::<split::Split>(),
+        // Gaussian processes
         kind::<gpc_train::GpcTrain>(),
         kind::<gpc_cv::GpcCv>(),
         kind::<gpr_train::GprTrain>(),
         kind::<gpr_cv::GprCv>(),
+        kind::<gpr_grid::GprGrid>(),
+        // climbing (seed 001)
+        kind::<stairs_dataset::StairsDataset>(),
+        kind::<supervisor_eval::SupervisorEval>(),
+        // stepping and walking (seed 000)
+        kind::<stepping_rollouts::SteppingRollouts>(),
+        kind::<walking_rollouts::WalkingRollouts>(),
+        kind::<rl_train::RlTrain>(),
+        kind::<policy_eval::PolicyEval>(),
+        // reports
+        kind::<report::Report>(),
+        // for trying the engine
+        kind::<testing::Synth>(),
+        kind::<testing::Scale>(),
+        kind::<testing::Sleep>(),
     ]
 }
 
