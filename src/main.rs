@@ -143,6 +143,11 @@ impl From<SpecError> for Failure {
 }
 
 fn main() -> ExitCode {
+    // Like other Unix tools: `pipeline runs list | head` ends quietly instead of panicking.
+    // SAFETY: resetting a signal disposition at start-up, before any threads exist.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
