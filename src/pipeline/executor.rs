@@ -199,7 +199,6 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
     }
     let mut known: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
     let mut reports: BTreeMap<usize, StageReport> = BTreeMap::new();
-    let mut failed_names: Vec<String> = Vec::new();
     let mut pending: Vec<usize> = selected.clone();
     let jobs = opts.jobs.max(1);
 
@@ -306,7 +305,6 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
                     report_of(inst, status, Some(job.reason), restored, &st, if restored { secs } else { st.seconds })
                 }
                 Err(e) => {
-                    failed_names.push(inst.name.clone());
                     StageReport {
                         stage: inst.name.clone(),
                         kind: inst.kind.kind().into(),
@@ -459,18 +457,7 @@ fn execute(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job, opt
     for (name, path) in &outputs {
         fs::rename(path, partial.join(name)).with_context(|| format!("moving output `{name}` into the run cache"))?;
     }
-    let mut st = StageState {
-        fingerprint: job.fingerprint.clone(),
-        kind: inst.kind.kind().into(),
-        version: inst.kind.version(),
-        params: inst.params.json.clone(),
-        seed: p.seed,
-        inputs: job.input_hashes.clone(),
-        outputs: BTreeMap::new(),
-        metrics,
-        seconds,
-        finished_at: super::clock::iso8601(super::clock::now_secs()),
-    };
+    let mut st = new_state(p, inst, job, BTreeMap::new(), metrics, seconds);
     state::write_atomic(&partial.join("record.json"), &serde_json::to_vec_pretty(&st)?)?;
     let _ = fs::remove_dir_all(&cache);
     fs::rename(&partial, &cache)?;
@@ -557,6 +544,22 @@ fn try_restore(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job)
     Ok(Some(st))
 }
 
+/// The state recorded for a finished stage.
+fn new_state(p: &Pipeline, inst: &Instance, job: &Job, outputs: BTreeMap<String, state::OutputRecord>, metrics: Metrics, seconds: f64) -> StageState {
+    StageState {
+        fingerprint: job.fingerprint.clone(),
+        kind: inst.kind.kind().into(),
+        version: inst.kind.version(),
+        params: inst.params.json.clone(),
+        seed: p.seed,
+        inputs: job.input_hashes.clone(),
+        outputs,
+        metrics,
+        seconds,
+        finished_at: super::clock::iso8601(super::clock::now_secs()),
+    }
+}
+
 /// A `source` stage "runs" by hashing the external file.
 fn run_source(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job) -> Result<(StageState, bool)> {
     let (_, rel) = &inst.outputs["data"];
@@ -567,18 +570,8 @@ fn run_source(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job) 
     let t0 = Instant::now();
     let rec = state::record_output(ws, rel).with_context(|| format!("hashing {}", abs.display()))?;
     let bytes: u64 = rec.stamps.iter().map(|s| s.size).sum();
-    let st = StageState {
-        fingerprint: job.fingerprint.clone(),
-        kind: inst.kind.kind().into(),
-        version: inst.kind.version(),
-        params: inst.params.json.clone(),
-        seed: p.seed,
-        inputs: job.input_hashes.clone(),
-        outputs: BTreeMap::from([("data".to_string(), rec)]),
-        metrics: Metrics::from([("bytes".into(), bytes as f64)]),
-        seconds: t0.elapsed().as_secs_f64(),
-        finished_at: super::clock::iso8601(super::clock::now_secs()),
-    };
+    let outputs = BTreeMap::from([("data".to_string(), rec)]);
+    let st = new_state(p, inst, job, outputs, Metrics::from([("bytes".into(), bytes as f64)]), t0.elapsed().as_secs_f64());
     state::save_state(&dirs.state_file(&p.name, &inst.name), &st)?;
     Ok((st, false))
 }
