@@ -250,10 +250,8 @@ pub struct SteppingSim {
 }
 
 impl SteppingSim {
-    /// Builds the robot, settles 0.5 s (pattern off), ramps amplitude and lift
-    /// in over one cycle with a seeded lateral push, and runs to the first section.
-    pub fn new(cfg: SteppingConfig, seed: u64) -> Self {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    /// The robot standing at rest in its initial pose, before any settling.
+    fn build(cfg: SteppingConfig) -> Self {
         let mut w = new_world();
         let trunk = add_box(&mut w, (0.0, 0.34), (0.07, 0.12), 3.0);
         let left = add_leg(&mut w, trunk, -0.045, (0.035, 0.01), 0.0, None);
@@ -262,7 +260,7 @@ impl SteppingSim {
         for l in [&left, &right] {
             bodies.extend([l.thigh, l.shank, l.foot]);
         }
-        let mut sim = Self {
+        Self {
             cfg,
             w,
             trunk,
@@ -275,7 +273,14 @@ impl SteppingSim {
             prev_rate: 0.0,
             prev_side: 0,
             since_section: 0.0,
-        };
+        }
+    }
+
+    /// Builds the robot, settles 0.5 s (pattern off), ramps amplitude and lift
+    /// in over one cycle with a seeded lateral push, and runs to the first section.
+    pub fn new(cfg: SteppingConfig, seed: u64) -> Self {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut sim = Self::build(cfg);
         for _ in 0..500 {
             sim.apply_pattern(0.0, 0.0);
             sim.w.step();
@@ -309,28 +314,7 @@ impl SteppingSim {
         cfg.a0 = 0.0;
         cfg.lift_m = 0.0;
         cfg.start_velocity_m_s = 0.0;
-        let mut w = new_world();
-        let trunk = add_box(&mut w, (0.0, 0.34), (0.07, 0.12), 3.0);
-        let left = add_leg(&mut w, trunk, -0.045, (0.035, 0.01), 0.0, None);
-        let right = add_leg(&mut w, trunk, 0.045, (0.035, 0.01), 0.0, None);
-        let mut bodies = vec![trunk];
-        for l in [&left, &right] {
-            bodies.extend([l.thigh, l.shank, l.foot]);
-        }
-        let mut sim = Self {
-            cfg,
-            w,
-            trunk,
-            legs: [left, right],
-            bodies,
-            phase: 0.0,
-            amp: 0.0,
-            state: SteppingState { roll: 0.0, phase: 0.0, side: 1 },
-            done: false,
-            prev_rate: 0.0,
-            prev_side: 0,
-            since_section: 0.0,
-        };
+        let mut sim = Self::build(cfg);
         let mut track = Vec::new();
         let n = (seconds / DT).round() as usize;
         for _ in 0..n {
