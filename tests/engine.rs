@@ -453,3 +453,15 @@ fn force_reruns_only_the_named_stage() {
     assert_eq!(["cached", "ran"], ["a", "b"].map(|s| status_of(&r, s)));
     assert_eq!(r.iter().find(|l| l["stage"] == "b").unwrap()["reason"]["reason"], "forced");
 }
+
+#[test]
+fn input_changed_names_the_upstream_that_changed() {
+    let ws = Ws::new(
+        "name = \"t\"\nseed = 1\n[stages.x]\nkind = \"synth\"\n[stages.y]\nkind = \"synth\"\nparams = { rows = 7 }\n[stages.z]\nkind = \"sleep\"\ninputs = { after = [\"x.data\", \"y.data\"] }\nparams = { seconds = 0.0 }\n",
+    );
+    ws.run_json(&["all"]);
+    let text = std::fs::read_to_string(ws.path("pipelines/p.toml")).unwrap();
+    ws.write_pipeline(&text.replace("rows = 7", "rows = 8"));
+    ws.run_json(&["y"]);
+    assert!(status_lines(&ws).contains("stale  z: input `after` changed (from `y`)"), "{}", status_lines(&ws));
+}

@@ -128,9 +128,17 @@ pub fn evaluate(
         } else if st.seed != p.seed {
             Dirty::SeedChanged { old: st.seed, new: p.seed }
         } else {
-            let changed = inputs.iter().find(|(k, v)| st.inputs.get(*k) != Some(v)).map(|(k, _)| k.clone());
-            let input = changed.unwrap_or_else(|| "?".into());
-            let upstream = inst.inputs.get(&input).and_then(|r| r.first()).map(|r| r.stage.clone()).unwrap_or_default();
+            let changed = inputs.iter().find(|(k, v)| st.inputs.get(*k) != Some(v));
+            let (input, upstream) = match changed {
+                Some((k, now)) => {
+                    // The first upstream output whose content hash differs from the recorded one.
+                    let old = st.inputs.get(k).cloned().unwrap_or_default();
+                    let pos = now.iter().zip(old.iter().map(Some).chain(std::iter::repeat(None))).position(|(n, o)| Some(n) != o).unwrap_or(0);
+                    let up = inst.inputs.get(k).and_then(|r| r.get(pos).or(r.first())).map(|r| r.stage.clone()).unwrap_or_default();
+                    (k.clone(), up)
+                }
+                None => ("?".into(), String::new()),
+            };
             Dirty::InputChanged { input, upstream }
         };
         return stale(reason);
