@@ -69,7 +69,13 @@ fn report(x: &Inputs, y: &[f64]) {
     }
     let secs = t0.elapsed().as_secs_f64() / reps as f64;
     let flops = (x.n as f64).powi(3) / 3.0;
-    eprintln!("report cholesky n={}: {:.3e} flop, {:.2} ms (incl. copy), {:.2} GFLOP/s", x.n, flops, secs * 1e3, flops / secs / 1e9);
+    eprintln!(
+        "report cholesky n={}: {:.3e} flop, {:.2} ms (incl. copy), {:.2} GFLOP/s",
+        x.n,
+        flops,
+        secs * 1e3,
+        flops / secs / 1e9
+    );
 }
 
 fn bench(c: &mut Criterion) {
@@ -98,7 +104,9 @@ fn bench(c: &mut Criterion) {
     }
     let mut g = c.benchmark_group("gpc_fit_n1000_d19");
     g.sample_size(10);
-    g.bench_function("laplace_logit_optimised", |b| b.iter(|| fit_gpc(&x, &y, &config(Method::Laplace, 19)).expect("fit").lml));
+    g.bench_function("laplace_logit_optimised", |b| {
+        b.iter(|| fit_gpc(&x, &y, &config(Method::Laplace, 19)).expect("fit").lml)
+    });
     g.bench_function("ep_probit_optimised", |b| b.iter(|| fit_gpc(&x, &y, &config(Method::Ep, 19)).expect("fit").lml));
     g.finish();
 }

@@ -8,7 +8,7 @@
 pub mod data;
 pub mod gp;
 pub mod pipeline;
-pub mod rl;
 pub mod report;
+pub mod rl;
 pub mod sim;
 pub mod stages;

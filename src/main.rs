@@ -17,7 +17,11 @@ use gaitlab::pipeline::state::Dirs;
 use gaitlab::pipeline::{clock, dag, tracker};
 
 #[derive(Parser)]
-#[command(name = "pipeline", version, about = "gaitlab: a declarative, incremental pipeline for learning biped locomotion with Gaussian processes")]
+#[command(
+    name = "pipeline",
+    version,
+    about = "gaitlab: a declarative, incremental pipeline for learning biped locomotion with Gaussian processes"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -179,10 +183,14 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
     let dirs = Dirs::new(&ws);
     match cli.command {
         Cmd::Run { stages, pipeline, force, dry_run, set, jobs, verify, threads, json } => {
-            let overrides: Vec<Override> = set.iter().map(|s| Override::parse(s)).collect::<Result<_, _>>().map_err(Failure::Usage)?;
+            let overrides: Vec<Override> =
+                set.iter().map(|s| Override::parse(s)).collect::<Result<_, _>>().map_err(Failure::Usage)?;
             let p = spec::load(&pipeline.file, &overrides)?;
             if let Some(n) = threads {
-                rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().map_err(|e| Failure::Other(e.into()))?;
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n.max(1))
+                    .build_global()
+                    .map_err(|e| Failure::Other(e.into()))?;
             }
             let opts = RunOptions {
                 targets: stages.clone(),
@@ -295,7 +303,13 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
         }
         Cmd::Dag { pipeline, format } => {
             let p = spec::load(&pipeline.file, &[])?;
-            print!("{}", match format { DagFormat::Mermaid => dag::mermaid(&p), DagFormat::Dot => dag::dot(&p) });
+            print!(
+                "{}",
+                match format {
+                    DagFormat::Mermaid => dag::mermaid(&p),
+                    DagFormat::Dot => dag::dot(&p),
+                }
+            );
             Ok(())
         }
         Cmd::Stages { kind, md } => {

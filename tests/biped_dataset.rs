@@ -1,9 +1,9 @@
 //! The stair dataset: identical output whatever the thread count, each shard
 //! a function of (base seed, shard index), labels that depend on the stair.
 
-use gaitlab::stages::stairs_dataset::{Prepared, StairsParams};
-use gaitlab::stages::params::{Params, RawParams};
 use gaitlab::sim::biped::dataset::{Reason, FEATURE_NAMES};
+use gaitlab::stages::params::{Params, RawParams};
+use gaitlab::stages::stairs_dataset::{Prepared, StairsParams};
 
 fn small() -> StairsParams {
     let mut raw = RawParams::new();
@@ -56,14 +56,24 @@ fn table_has_named_features_labels_and_meta_columns() {
     for f in FEATURE_NAMES {
         assert!(t.column(f).is_some(), "missing {f}");
     }
-    for c in ["success_walk", "success_slow_walk", "success_high_step", "outcome_walk_reason", "outcome_high_step_time_s", "meta_stance"] {
+    for c in [
+        "success_walk",
+        "success_slow_walk",
+        "success_high_step",
+        "outcome_walk_reason",
+        "outcome_high_step_time_s",
+        "meta_stance",
+    ] {
         assert!(t.column(c).is_some(), "missing {c}");
     }
     // Every column is a feature, a label, an outcome or bookkeeping.
     for c in &t.columns {
         let n = c.name.as_str();
         assert!(
-            FEATURE_NAMES.contains(&n) || n.starts_with("success_") || n.starts_with("outcome_") || n.starts_with("meta_"),
+            FEATURE_NAMES.contains(&n)
+                || n.starts_with("success_")
+                || n.starts_with("outcome_")
+                || n.starts_with("meta_"),
             "unexpected column {n}"
         );
     }

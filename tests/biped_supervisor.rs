@@ -17,7 +17,11 @@ struct HeightRule {
 
 impl HeightRule {
     fn boxed(label: &str, max_h: f64) -> Box<dyn Classifier> {
-        Box::new(HeightRule { label: label.into(), max_h, features: vec!["stair_height_m".into(), "stair_distance_m".into()] })
+        Box::new(HeightRule {
+            label: label.into(),
+            max_h,
+            features: vec!["stair_height_m".into(), "stair_distance_m".into()],
+        })
     }
 }
 

@@ -45,7 +45,9 @@ fn lines(out: &Output) -> Vec<serde_json::Value> {
 }
 
 fn status_of<'a>(lines: &'a [serde_json::Value], stage: &str) -> &'a str {
-    lines.iter().find(|l| l["stage"] == stage).unwrap_or_else(|| panic!("no line for {stage}"))["status"].as_str().unwrap()
+    lines.iter().find(|l| l["stage"] == stage).unwrap_or_else(|| panic!("no line for {stage}"))["status"]
+        .as_str()
+        .unwrap()
 }
 
 fn stderr(out: &Output) -> String {
@@ -97,7 +99,11 @@ fn set_invalidates_exactly_the_stage_and_its_downstream() {
     let a = r.iter().find(|l| l["stage"] == "a").unwrap();
     assert_eq!(a["params"]["rows"], 20);
     let r = ws.run_json(&["all", "--set", "b.factor=3"]);
-    assert_eq!(["cached", "ran", "cached"], ["a", "b", "c"].map(|s| status_of(&r, s)), "a back to rows=50 from the run cache");
+    assert_eq!(
+        ["cached", "ran", "cached"],
+        ["a", "b", "c"].map(|s| status_of(&r, s)),
+        "a back to rows=50 from the run cache"
+    );
     assert_eq!(r.iter().find(|l| l["stage"] == "a").unwrap()["restored"], true);
 }
 
@@ -193,11 +199,19 @@ params = { column = "x", factor = 3.0 }
 "#,
     );
     // Make the external table with the synth kind in another pipeline.
-    std::fs::write(ws.path("pipelines/make.toml"), "name = \"m\"\nseed = 1\n[stages.s]\nkind = \"synth\"\noutputs = { data = \"external/table.parquet\" }\n").unwrap();
+    std::fs::write(
+        ws.path("pipelines/make.toml"),
+        "name = \"m\"\nseed = 1\n[stages.s]\nkind = \"synth\"\noutputs = { data = \"external/table.parquet\" }\n",
+    )
+    .unwrap();
     assert!(ws.run(&["run", "all", "-p", "pipelines/make.toml"]).status.success());
     let r = ws.run_json(&["all"]);
     assert_eq!(["ran", "ran"], ["mine", "b"].map(|s| status_of(&r, s)));
-    std::fs::write(ws.path("pipelines/make.toml"), "name = \"m\"\nseed = 2\n[stages.s]\nkind = \"synth\"\noutputs = { data = \"external/table.parquet\" }\n").unwrap();
+    std::fs::write(
+        ws.path("pipelines/make.toml"),
+        "name = \"m\"\nseed = 2\n[stages.s]\nkind = \"synth\"\noutputs = { data = \"external/table.parquet\" }\n",
+    )
+    .unwrap();
     assert!(ws.run(&["run", "all", "-p", "pipelines/make.toml"]).status.success());
     assert!(status_lines(&ws).starts_with("stale  mine: source file changed (external/table.parquet)\n"));
     let r = ws.run_json(&["all"]);
@@ -218,7 +232,8 @@ fn kill_9_mid_stage_leaves_nothing_taken_as_valid() {
     // First a complete run with other params, so there are previous outputs to keep.
     ws.run_json(&["all", "--set", "slow.seconds=0.1", "--set", "slow.bytes=1000"]);
     let before = std::fs::read(ws.path("datasets/slow/out.bin")).unwrap();
-    let mut child = ws.cmd(&["run", "all", "-p", "pipelines/p.toml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut child =
+        ws.cmd(&["run", "all", "-p", "pipelines/p.toml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(1500));
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
@@ -234,7 +249,8 @@ fn kill_9_mid_stage_leaves_nothing_taken_as_valid() {
 #[test]
 fn a_second_run_is_refused_at_once() {
     let ws = Ws::new(SLOW);
-    let mut child = ws.cmd(&["run", "all", "-p", "pipelines/p.toml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut child =
+        ws.cmd(&["run", "all", "-p", "pipelines/p.toml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     // Wait until the first run holds the lock (it writes its pid into the lock file).
     for _ in 0..100 {
         if std::fs::read_to_string(ws.path(".pipeline/lock")).map(|s| !s.is_empty()).unwrap_or(false) {
@@ -294,7 +310,10 @@ fn dry_run_writes_nothing() {
     let ws = Ws::new(CHAIN);
     let out = ws.run(&["run", "all", "-p", "pipelines/p.toml", "--dry-run"]);
     assert!(out.status.success());
-    assert_eq!(String::from_utf8_lossy(&out.stdout), "would run  a: never run\nwould run  b: upstream stage `a` is stale\nwould run  c: never run\n");
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout),
+        "would run  a: never run\nwould run  b: upstream stage `a` is stale\nwould run  c: never run\n"
+    );
     assert!(!ws.path(".pipeline").exists());
     assert!(!ws.path("datasets").exists());
 }
@@ -363,7 +382,10 @@ fn invalid_files_name_file_line_column() {
         "error: pipelines/p.toml:4:8: unknown stage kind `snyth`, did you mean `synth`?\n   4 | kind = \"snyth\"\n     |        ^\n"
     );
     assert_eq!(
-        invalid("name = \"t\"\nseed = 1\n[stages.a]\nkind = \"synth\"\nparams = { rowz = 3 }\n").lines().next().unwrap(),
+        invalid("name = \"t\"\nseed = 1\n[stages.a]\nkind = \"synth\"\nparams = { rowz = 3 }\n")
+            .lines()
+            .next()
+            .unwrap(),
         "error: pipelines/p.toml:5:19: stage `a` (synth): unknown parameter `rowz`, did you mean `rows`?"
     );
     assert_eq!(
@@ -375,11 +397,18 @@ fn invalid_files_name_file_line_column() {
         "error: pipelines/p.toml:4:8: stage `b` (scale): missing input `data` (a Parquet table)"
     );
     assert_eq!(
-        invalid("name = \"t\"\nseed = 1\n[stages.b]\nkind = \"scale\"\ninputs = { data = \"nope.data\" }\n").lines().next().unwrap(),
+        invalid("name = \"t\"\nseed = 1\n[stages.b]\nkind = \"scale\"\ninputs = { data = \"nope.data\" }\n")
+            .lines()
+            .next()
+            .unwrap(),
         "error: pipelines/p.toml:5:19: stage `b`: input `data` refers to unknown stage `nope`"
     );
     let cyc = invalid("name = \"t\"\nseed = 1\n[stages.a]\nkind = \"scale\"\ninputs = { data = \"b.data\" }\n[stages.b]\nkind = \"scale\"\ninputs = { data = \"a.data\" }\n");
-    assert!(cyc.lines().next().unwrap().ends_with("cycle in the stage graph: a → b → a") || cyc.lines().next().unwrap().ends_with("cycle in the stage graph: b → a → b"), "{cyc}");
+    assert!(
+        cyc.lines().next().unwrap().ends_with("cycle in the stage graph: a → b → a")
+            || cyc.lines().next().unwrap().ends_with("cycle in the stage graph: b → a → b"),
+        "{cyc}"
+    );
     assert!(cyc.starts_with("error: pipelines/p.toml:"));
     assert_eq!(
         invalid("name = \"t\"\nseed = 1\n[stages.a]\nkind = \"synth\"\n[stages.b]\nkind = \"synth\"\noutputs = { data = \"datasets/a/data.parquet\" }\n").lines().next().unwrap(),
@@ -419,7 +448,8 @@ fn runs_are_recorded_listed_diffed_and_exported() {
     let out = ws.run(&["runs", "export", "metrics.parquet"]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(ws.path("metrics.parquet").exists());
-    let rec: serde_json::Value = serde_json::from_str(&String::from_utf8_lossy(&ws.run(&["runs", "show", "latest", "--json"]).stdout)).unwrap();
+    let rec: serde_json::Value =
+        serde_json::from_str(&String::from_utf8_lossy(&ws.run(&["runs", "show", "latest", "--json"]).stdout)).unwrap();
     assert_eq!(rec["overrides"][0]["key"], "rows");
     assert!(rec["threads"].as_u64().unwrap() >= 1);
     assert_eq!(rec["stages"].as_array().unwrap().len(), 3);
@@ -434,7 +464,6 @@ fn stages_lists_every_kind_with_parameter_docs() {
     assert!(text.contains("  param  path                   String = (required): Path of the file or folder"));
 }
 
-
 #[test]
 fn identical_stages_under_two_names_compute_once_even_with_jobs() {
     let ws = Ws::new("name = \"t\"\nseed = 1\n[stages.x]\nkind = \"synth\"\n[stages.y]\nkind = \"synth\"\n");
@@ -442,7 +471,10 @@ fn identical_stages_under_two_names_compute_once_even_with_jobs() {
     let mut st = [status_of(&r, "x"), status_of(&r, "y")];
     st.sort();
     assert_eq!(st, ["cached", "ran"], "the second is restored from the run cache");
-    assert_eq!(std::fs::read(ws.path("datasets/x/data.parquet")).unwrap(), std::fs::read(ws.path("datasets/y/data.parquet")).unwrap());
+    assert_eq!(
+        std::fs::read(ws.path("datasets/x/data.parquet")).unwrap(),
+        std::fs::read(ws.path("datasets/y/data.parquet")).unwrap()
+    );
 }
 
 #[test]

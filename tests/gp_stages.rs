@@ -20,7 +20,10 @@ fn ctx(dir: &Path, kind: &'static str, inputs: &[(&str, Vec<PathBuf>)], outputs:
         fingerprint: "f".into(),
         params_json: serde_json::json!({}),
         inputs: inputs.iter().map(|(k, v)| (k.to_string(), v.clone())).collect::<BTreeMap<_, _>>(),
-        input_stages: inputs.iter().map(|(k, v)| (k.to_string(), v.iter().map(|_| "upstream".to_string()).collect())).collect(),
+        input_stages: inputs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.iter().map(|_| "upstream".to_string()).collect()))
+            .collect(),
         outputs: outputs.iter().map(|(k, f)| (k.to_string(), dir.join(f))).collect(),
         show_progress: false,
     }
@@ -60,7 +63,8 @@ fn split_then_gpc_train_predicts_held_out_rows() {
     assert_eq!(tr.get_column_names().len(), 6, "split keeps every column and adds none");
 
     for method in ["laplace", "ep"] {
-        let gp: gpc_train::GpcParams = params(&format!("label = \"label\"\nmethod = \"{method}\"\nexclude = [\"target\"]"));
+        let gp: gpc_train::GpcParams =
+            params(&format!("label = \"label\"\nmethod = \"{method}\"\nexclude = [\"target\"]"));
         let c = ctx(
             d,
             "gpc_train",
@@ -68,13 +72,27 @@ fn split_then_gpc_train_predicts_held_out_rows() {
             &[("model", "model.json"), ("predictions", "pred.parquet")],
         );
         let m = gpc_train::GpcTrain::run(&gp, &c).unwrap();
-        for key in ["lml", "length_scale", "signal_variance", "train_accuracy", "test_accuracy", "test_info_bits", "test_brier", "fit_seconds", "evaluations"] {
+        for key in [
+            "lml",
+            "length_scale",
+            "signal_variance",
+            "train_accuracy",
+            "test_accuracy",
+            "test_info_bits",
+            "test_brier",
+            "fit_seconds",
+            "evaluations",
+        ] {
             assert!(m[key].is_finite(), "{method}: metric {key}");
         }
         assert!(m["test_accuracy"] > 0.8, "{method}: test accuracy {}", m["test_accuracy"]);
         assert!(m["test_info_bits"] > 0.2, "{method}: {} bits", m["test_info_bits"]);
         let model = GpcModel::load(&d.join("model.json")).unwrap();
-        assert_eq!(model.features, vec!["a".to_string(), "b".to_string()], "bool, success_ and outcome_ columns are not default features");
+        assert_eq!(
+            model.features,
+            vec!["a".to_string(), "b".to_string()],
+            "bool, success_ and outcome_ columns are not default features"
+        );
         assert_eq!(model.method, method);
         let pred = data::read_table(&d.join("pred.parquet")).unwrap();
         assert_eq!(pred.height(), 120);
@@ -115,7 +133,12 @@ fn gpr_train_concatenates_list_inputs_and_beats_linear() {
     data::write_parquet(&p2, &rows(60, 110), &Default::default()).unwrap();
     data::write_parquet(&p3, &rows(110, 150), &Default::default()).unwrap();
     let gp: gpr_train::GprParams = params("targets = [\"target\"]\nfeatures = [\"a\", \"b\"]");
-    let c = ctx(d, "gpr_train", &[("train", vec![p1, p2]), ("test", vec![p3])], &[("model", "gpr.json"), ("predictions", "gpr.parquet")]);
+    let c = ctx(
+        d,
+        "gpr_train",
+        &[("train", vec![p1, p2]), ("test", vec![p3])],
+        &[("model", "gpr.json"), ("predictions", "gpr.parquet")],
+    );
     let m = gpr_train::GprTrain::run(&gp, &c).unwrap();
     assert_eq!(m["train_rows"], 110.0);
     assert!(m["rmse_target"] < 0.5 * m["rmse_linear_target"], "{m:?}");
@@ -148,15 +171,27 @@ fn bad_data_errors_name_file_column_and_row() {
     let e = run_gpc_err(d, &t, "label = \"label\"");
     assert!(e.contains("one class"), "{e}");
 
-    let t = Table::new().f64("a", "", (0..10).map(|i| i as f64).collect()).i64("label", "", (0..10).map(|i| i % 3).collect());
+    let t = Table::new().f64("a", "", (0..10).map(|i| i as f64).collect()).i64(
+        "label",
+        "",
+        (0..10).map(|i| i % 3).collect(),
+    );
     let e = run_gpc_err(d, &t, "label = \"label\"");
     assert!(e.contains("two classes") && e.contains("`label`"), "{e}");
 
-    let t = Table::new().f64("a", "", (0..10).map(|i| i as f64).collect()).i64("label", "", (0..10).map(|i| i % 2).collect());
+    let t = Table::new().f64("a", "", (0..10).map(|i| i as f64).collect()).i64(
+        "label",
+        "",
+        (0..10).map(|i| i % 2).collect(),
+    );
     let e = run_gpc_err(d, &t, "label = \"label\"\nfeatures = [\"nope\"]");
     assert!(e.contains("missing column `nope`"), "{e}");
 
-    let t = Table::new().str("a", (0..10).map(|i| i.to_string()).collect()).f64("c", "", vec![1.0; 10]).i64("label", "", (0..10).map(|i| i % 2).collect());
+    let t = Table::new().str("a", (0..10).map(|i| i.to_string()).collect()).f64("c", "", vec![1.0; 10]).i64(
+        "label",
+        "",
+        (0..10).map(|i| i % 2).collect(),
+    );
     let e = run_gpc_err(d, &t, "label = \"label\"\nfeatures = [\"a\"]");
     assert!(e.contains("`a`") && e.contains("numeric"), "{e}");
 

@@ -66,7 +66,10 @@ impl Workspace {
             }
         }
         let n = d.len();
-        let mut t = Table::new().i64("meta_row", "", (0..n as i64).collect()).f64("stair_distance_m", "m", d.clone()).f64("stair_height_m", "m", h.clone());
+        let mut t = Table::new()
+            .i64("meta_row", "", (0..n as i64).collect())
+            .f64("stair_distance_m", "m", d.clone())
+            .f64("stair_height_m", "m", h.clone());
         for l in labels {
             t = t.bool(l, (0..n).map(|r| succeeds(l, d[r], h[r], noise[r])).collect());
         }
@@ -75,9 +78,11 @@ impl Workspace {
 
         // split: odd rows are the test set
         let test_rows: Vec<usize> = (0..n).filter(|r| r % 2 == 1).collect();
-        let test = Table::new()
-            .f64("stair_distance_m", "m", test_rows.iter().map(|&r| d[r]).collect())
-            .f64("stair_height_m", "m", test_rows.iter().map(|&r| h[r]).collect());
+        let test = Table::new().f64("stair_distance_m", "m", test_rows.iter().map(|&r| d[r]).collect()).f64(
+            "stair_height_m",
+            "m",
+            test_rows.iter().map(|&r| h[r]).collect(),
+        );
         data::write_parquet(&ds("split", "test.parquet"), &test, &meta(serde_json::json!({}))).unwrap();
         ws.wire("test_data", "split", ds("split", "test.parquet"));
 
@@ -97,7 +102,8 @@ impl Workspace {
                         1.0 / (1.0 + (-sharp * 10.0 * margin).exp())
                     })
                     .collect();
-                let y: Vec<f64> = test_rows.iter().map(|&r| if succeeds(l, d[r], h[r], noise[r]) { 1.0 } else { -1.0 }).collect();
+                let y: Vec<f64> =
+                    test_rows.iter().map(|&r| if succeeds(l, d[r], h[r], noise[r]) { 1.0 } else { -1.0 }).collect();
                 let k = test_rows.len();
                 let p = Table::new()
                     .i64("row", "", (0..k as i64).collect())
@@ -106,7 +112,12 @@ impl Workspace {
                     .f64("latent_mean", "1", vec![0.0; k])
                     .f64("latent_variance", "1", vec![1.0; k])
                     .f64("probability", "1", prob);
-                data::write_parquet(&ds(&stage, "predictions.parquet"), &p, &meta(serde_json::json!({"label": l, "method": m}))).unwrap();
+                data::write_parquet(
+                    &ds(&stage, "predictions.parquet"),
+                    &p,
+                    &meta(serde_json::json!({"label": l, "method": m})),
+                )
+                .unwrap();
                 ws.wire("predictions", &stage, ds(&stage, "predictions.parquet"));
                 let acc = 0.9 - 0.05 * li as f64 - 0.01 * mi as f64;
                 let mp = write_json(
@@ -127,7 +138,10 @@ impl Workspace {
                 write_json(&Dirs::new(&root).state_file("demo", &stage), &st);
             }
         }
-        let cvp = write_json(&ds("cv@success_walk,ep", "metrics.json"), &serde_json::json!({"cv_accuracy_mean": 0.91, "cv_accuracy_std": 0.02}));
+        let cvp = write_json(
+            &ds("cv@success_walk,ep", "metrics.json"),
+            &serde_json::json!({"cv_accuracy_mean": 0.91, "cv_accuracy_std": 0.02}),
+        );
         ws.wire("metrics", "cv@success_walk,ep", cvp);
 
         // supervisor: courses table and metrics
@@ -142,7 +156,12 @@ impl Workspace {
                 fell.push(!ok);
             }
         }
-        let courses = Table::new().i64("meta_course", "", (0..60).collect()).str("policy", pol).i64("stairs_climbed", "stairs", climbed).bool("completed", done).bool("fell", fell);
+        let courses = Table::new()
+            .i64("meta_course", "", (0..60).collect())
+            .str("policy", pol)
+            .i64("stairs_climbed", "stairs", climbed)
+            .bool("completed", done)
+            .bool("fell", fell);
         data::write_parquet(&ds("supervisor", "courses.parquet"), &courses, &meta(serde_json::json!({}))).unwrap();
         ws.wire("supervisor", "supervisor", ds("supervisor", "courses.parquet"));
 
@@ -159,7 +178,12 @@ impl Workspace {
                 }
             }
             let t = Table::new().i64("seed", "", seed).i64("k", "", k).f64("roll_deg", "deg", v);
-            data::write_parquet(&ds(&stage, "sections.parquet"), &t, &meta(serde_json::json!({"task": "stepping", "iteration": it}))).unwrap();
+            data::write_parquet(
+                &ds(&stage, "sections.parquet"),
+                &t,
+                &meta(serde_json::json!({"task": "stepping", "iteration": it})),
+            )
+            .unwrap();
             ws.wire("stepping", &stage, ds(&stage, "sections.parquet"));
             let mp = write_json(
                 &ds(&stage, "metrics.json"),
@@ -176,10 +200,19 @@ impl Workspace {
                 gm.push(0.9 * x - 0.5 * y + 2.0 * x * y);
             }
         }
-        let g = Table::new().f64("roll_rad", "", gx).f64("u_rad", "", gy).f64("mean", "", gm).f64("std", "", vec![0.01; 441]);
-        data::write_parquet(&ds("grid", "grid.parquet"), &g, &meta(serde_json::json!({"target": "next_roll_rad"}))).unwrap();
+        let g = Table::new().f64("roll_rad", "", gx).f64("u_rad", "", gy).f64("mean", "", gm).f64(
+            "std",
+            "",
+            vec![0.01; 441],
+        );
+        data::write_parquet(&ds("grid", "grid.parquet"), &g, &meta(serde_json::json!({"target": "next_roll_rad"})))
+            .unwrap();
         ws.wire("stepping", "grid", ds("grid", "grid.parquet"));
-        let c = Table::new().i64("episode", "", (0..200).collect()).f64("return", "1", (0..200).map(|e| -(1.0 - e as f64 / 200.0)).collect());
+        let c = Table::new().i64("episode", "", (0..200).collect()).f64(
+            "return",
+            "1",
+            (0..200).map(|e| -(1.0 - e as f64 / 200.0)).collect(),
+        );
         data::write_parquet(&ds("rl", "curve.parquet"), &c, &meta(serde_json::json!({}))).unwrap();
         ws.wire("walking", "rl", ds("rl", "curve.parquet"));
         ws
@@ -206,7 +239,10 @@ impl Workspace {
             params_json: bound.json.clone(),
             inputs: self.inputs.clone(),
             input_stages: self.stages.clone(),
-            outputs: BTreeMap::from([("readme".to_string(), root.join("README.md")), ("figures".to_string(), root.join("figures"))]),
+            outputs: BTreeMap::from([
+                ("readme".to_string(), root.join("README.md")),
+                ("figures".to_string(), root.join("figures")),
+            ]),
             show_progress: false,
         };
         let m = kind.run(&bound, &ctx).unwrap();
@@ -280,7 +316,9 @@ fn every_section_appears_with_tables_from_its_inputs() {
     assert!(lines.contains(&"| walk | this run | 0.9300 | 0.9000 | 0.9200 | 0.8900 |"));
     assert!(lines.contains(&"| slow walk | this run | 0.8800 | 0.8500 | 0.8700 | 0.8400 |"));
     assert!(lines.contains(&"| high step | this run | 0.8300 | 0.8000 | 0.8200 | 0.7900 |"));
-    assert!(lines.contains(&"| walk | EP | 400 | 400 | -250.50 | 0.500 | 0.0800 | 0.800 | 3.000 | 20 | 0.9100 ± 0.0200 |"));
+    assert!(
+        lines.contains(&"| walk | EP | 400 | 400 | -250.50 | 0.500 | 0.0800 | 0.800 | 3.000 | 20 | 0.9100 ± 0.0200 |")
+    );
     // supervisor: the courses table, in the policies' order (walk: 2 × 5 + (2+3+4+0+1+2+3+4) = 29 stairs over 10 courses)
     let i = lines.iter().position(|l| l.starts_with("| policy |")).unwrap();
     assert_eq!(lines[i + 2], "| walk | 10 | 0.200 | 2.90 | 8 |");
@@ -288,7 +326,10 @@ fn every_section_appears_with_tables_from_its_inputs() {
     // stepping learning curve beside the seed's 0.12°
     assert!(lines.contains(&"| 1 | 1 | 0.150 ± 0.030 | 0 | 0.12° |"));
     // run facts: wall time and fingerprint from the state files, timings from the metrics
-    assert!(lines.contains(&"| `gpc@success_walk,ep` | gpc_train | 2.50 | `0000000000000000` | 2026-12-14T20:00:00Z |"), "{readme}");
+    assert!(
+        lines.contains(&"| `gpc@success_walk,ep` | gpc_train | 2.50 | `0000000000000000` | 2026-12-14T20:00:00Z |"),
+        "{readme}"
+    );
     assert!(lines.contains(&"| `gpc@success_walk,ep` | `fit_seconds` | 1.25 |"));
     assert!(!before_run_facts(&readme).contains("1.25"), "timings only in the run facts");
     let names: Vec<&str> = figs.keys().map(|s| s.as_str()).collect();

@@ -19,7 +19,16 @@ fn actor_critic_learns_the_closed_form_action_on_a_linear_model() {
         noise_var: vec![(0.05f64.to_radians()).powi(2)],
     };
     let starts: Vec<Vec<f64>> = (0..50).map(|i| vec![(-6.5 + 3.0 * i as f64 / 49.0).to_radians()]).collect();
-    let env = ModelEnv::new(&model, Task::Stepping, vec![(-6.5f64).to_radians()], vec![(-3.5f64).to_radians()], 0.25, (-0.15, 0.0), Task::Stepping.model_exit_reward()).unwrap();
+    let env = ModelEnv::new(
+        &model,
+        Task::Stepping,
+        vec![(-6.5f64).to_radians()],
+        vec![(-3.5f64).to_radians()],
+        0.25,
+        (-0.15, 0.0),
+        Task::Stepping.model_exit_reward(),
+    )
+    .unwrap();
     let mut p = AcParams::for_task(Task::Stepping);
     p.seed = 3;
     let (policy, curve) = train(&env, &starts, &p, |_| {}).unwrap();

@@ -297,7 +297,8 @@ mod tests {
     #[test]
     fn shards_read_back_in_shard_order() {
         let dir = tempfile::tempdir().unwrap();
-        let shards: Vec<Table> = (0..12).map(|k| Table::new().i64("k", "", vec![k; 3]).f64("x", "m", vec![k as f64 * 0.5; 3])).collect();
+        let shards: Vec<Table> =
+            (0..12).map(|k| Table::new().i64("k", "", vec![k; 3]).f64("x", "m", vec![k as f64 * 0.5; 3])).collect();
         write_shards(dir.path(), &shards, &meta()).unwrap();
         let df = read_table(dir.path()).unwrap();
         assert_eq!(df.height(), 36);
@@ -310,7 +311,10 @@ mod tests {
     fn column_errors_name_file_column_and_row() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("t.parquet");
-        let t = Table::new().f64("x", "m", vec![1.0, f64::NAN]).str("name", vec!["a".into(), "b".into()]).bool("ok", vec![true, false]);
+        let t = Table::new()
+            .f64("x", "m", vec![1.0, f64::NAN])
+            .str("name", vec!["a".into(), "b".into()])
+            .bool("ok", vec![true, false]);
         write_parquet(&p, &t, &meta()).unwrap();
         let df = read_table(&p).unwrap();
         let e = column_f64(&df, "x", &p).unwrap_err().to_string();

@@ -111,7 +111,14 @@ struct Eval {
     warm: Warm,
 }
 
-fn evaluate(cfg: &GpcConfig, x: &Inputs, y: &[f64], kernel: &Kernel, warm: &Warm, with_grad: bool) -> Result<Eval, GpError> {
+fn evaluate(
+    cfg: &GpcConfig,
+    x: &Inputs,
+    y: &[f64],
+    kernel: &Kernel,
+    warm: &Warm,
+    with_grad: bool,
+) -> Result<Eval, GpError> {
     let k = kernel.gram(x);
     match cfg.method {
         Method::Laplace => {
@@ -159,14 +166,22 @@ fn evaluate(cfg: &GpcConfig, x: &Inputs, y: &[f64], kernel: &Kernel, warm: &Warm
 /// numerical failure at the final hyperparameters.
 pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError> {
     if x.n < 2 || y.len() != x.n {
-        return Err(GpError::Invalid(format!("need at least two labelled points (got {} inputs, {} labels)", x.n, y.len())));
+        return Err(GpError::Invalid(format!(
+            "need at least two labelled points (got {} inputs, {} labels)",
+            x.n,
+            y.len()
+        )));
     }
     if cfg.method == Method::Ep && cfg.likelihood != Likelihood::Probit {
         return Err(GpError::Invalid("ep supports the probit likelihood only (got logit)".into()));
     }
     let mut inner = 0usize;
     let (kernel, report, warm) = if !cfg.optimize {
-        (cfg.kernel.clone(), FitReport { evaluations: 1, iterations: 0, stop: StopReason::Fixed, best_start: 0 }, Warm::None)
+        (
+            cfg.kernel.clone(),
+            FitReport { evaluations: 1, iterations: 0, stop: StopReason::Fixed, best_start: 0 },
+            Warm::None,
+        )
     } else {
         let (lo, hi) = cfg.bounds.for_kernel(&cfg.kernel, x.d);
         // During the search EP sites are converged to 1e-5 (enough for the
@@ -251,7 +266,15 @@ pub struct GpcModel {
 }
 
 impl GpcModel {
-    pub fn from_fit(label: &str, method: Method, likelihood: Likelihood, features: Vec<String>, standardizer: Standardizer, x_train: Inputs, fit: &GpcFit) -> Self {
+    pub fn from_fit(
+        label: &str,
+        method: Method,
+        likelihood: Likelihood,
+        features: Vec<String>,
+        standardizer: Standardizer,
+        x_train: Inputs,
+        fit: &GpcFit,
+    ) -> Self {
         GpcModel {
             label: label.to_string(),
             method: method.as_str().to_string(),
@@ -277,7 +300,11 @@ impl GpcModel {
         let text = std::fs::read_to_string(path).map_err(|e| io(e.to_string()))?;
         let mut m: GpcModel = serde_json::from_str(&text).map_err(|e| io(format!("not a gpc model: {e}")))?;
         let n = m.x_train.n;
-        if m.beta.len() != n || m.sqrt_w.len() != n || m.x_train.data.len() != n * m.x_train.d || m.features.len() != m.x_train.d {
+        if m.beta.len() != n
+            || m.sqrt_w.len() != n
+            || m.x_train.data.len() != n * m.x_train.d
+            || m.features.len() != m.x_train.d
+        {
             return Err(io("inconsistent model sizes (training inputs, weights and features disagree)".into()));
         }
         m.refactor().map_err(|e| io(e.to_string()))?;
@@ -285,7 +312,8 @@ impl GpcModel {
     }
 
     pub fn save(&self, path: &Path) -> Result<(), GpError> {
-        let text = serde_json::to_string(self).map_err(|e| GpError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let text = serde_json::to_string(self)
+            .map_err(|e| GpError::Io { path: path.to_path_buf(), message: e.to_string() })?;
         std::fs::write(path, text).map_err(|e| GpError::Io { path: path.to_path_buf(), message: e.to_string() })
     }
 
@@ -309,7 +337,9 @@ impl GpcModel {
                 let mut c = self.clone();
                 // A model built by deserialising without `load`: refactor on the fly.
                 match c.refactor() {
-                    Ok(()) => std::borrow::Cow::Owned(c.l.take().unwrap_or_else(|| Mat::identity(self.x_train.n, self.x_train.n))),
+                    Ok(()) => std::borrow::Cow::Owned(
+                        c.l.take().unwrap_or_else(|| Mat::identity(self.x_train.n, self.x_train.n)),
+                    ),
                     Err(_) => std::borrow::Cow::Owned(Mat::identity(self.x_train.n, self.x_train.n)),
                 }
             }

@@ -30,11 +30,11 @@
 
 use faer::Mat;
 
+use super::kernel::{Inputs, Kernel};
 use super::laplace::posterior_variance_diag;
 use super::linalg::{chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, par, solve_lower, solve_lower_t};
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
 use super::GpError;
-use super::kernel::{Inputs, Kernel};
 
 #[derive(Debug, Clone, Copy)]
 pub struct EpOptions {
@@ -136,7 +136,12 @@ fn marginals(k: &Mat<f64>, y: &[f64], tau: &[f64], nu: &[f64]) -> Result<Margina
 }
 
 /// Runs EP to convergence on the Gram matrix `k` (full storage).
-pub fn ep_fit(k: &Mat<f64>, y: &[f64], warm: Option<(&[f64], &[f64])>, opts: EpOptions) -> Result<EpPosterior, GpError> {
+pub fn ep_fit(
+    k: &Mat<f64>,
+    y: &[f64],
+    warm: Option<(&[f64], &[f64])>,
+    opts: EpOptions,
+) -> Result<EpPosterior, GpError> {
     let n = y.len();
     let mut tau = vec![0.0; n];
     let mut nu = vec![0.0; n];
@@ -180,7 +185,10 @@ pub fn ep_fit(k: &Mat<f64>, y: &[f64], warm: Option<(&[f64], &[f64])>, opts: EpO
             new_nu[i] = (1.0 - eta) * nu[i] + eta * n_new;
         }
         let change = (0..n)
-            .map(|i| ((new_tau[i] - tau[i]).abs() / (1.0 + tau[i].abs())).max((new_nu[i] - nu[i]).abs() / (1.0 + nu[i].abs())))
+            .map(|i| {
+                ((new_tau[i] - tau[i]).abs() / (1.0 + tau[i].abs()))
+                    .max((new_nu[i] - nu[i]).abs() / (1.0 + nu[i].abs()))
+            })
             .fold(0.0f64, f64::max);
         match marginals(k, y, &new_tau, &new_nu) {
             Ok(mn) => {

@@ -126,7 +126,11 @@ impl Kernel {
     }
 
     pub fn signal_variance(&self) -> f64 {
-        if self.kind.is_ard() { self.theta[0].exp() } else { self.theta[1].exp() }
+        if self.kind.is_ard() {
+            self.theta[0].exp()
+        } else {
+            self.theta[1].exp()
+        }
     }
 
     /// ℓ for `se_iso*`; for ARD the geometric-mean length scale (Π α_d)^(−1/(2D)).
@@ -141,7 +145,11 @@ impl Kernel {
     }
 
     pub fn noise_variance(&self) -> f64 {
-        if self.kind.has_noise() { self.theta[self.theta.len() - 1].exp() } else { 0.0 }
+        if self.kind.has_noise() {
+            self.theta[self.theta.len() - 1].exp()
+        } else {
+            0.0
+        }
     }
 
     fn alpha_count(&self) -> usize {
@@ -353,7 +361,12 @@ pub(crate) mod tests {
                         prod[a] += dk * v[b];
                     }
                 }
-                assert!((c.trace[j] - tr).abs() < 1e-7 * tr.abs().max(1.0), "{:?} θ{j}: {} vs {tr}", k.kind, c.trace[j]);
+                assert!(
+                    (c.trace[j] - tr).abs() < 1e-7 * tr.abs().max(1.0),
+                    "{:?} θ{j}: {} vs {tr}",
+                    k.kind,
+                    c.trace[j]
+                );
                 for a in 0..n {
                     assert!((c.products[j][0][a] - prod[a]).abs() < 1e-7, "{:?} θ{j} row {a}", k.kind);
                 }

@@ -70,7 +70,13 @@ fn factor_b(k: &Mat<f64>, sqrt_w: &[f64]) -> Result<(Mat<f64>, f64), GpError> {
 }
 
 /// Finds the posterior mode (Alg. 3.1) for the Gram matrix `k` (full storage).
-pub fn laplace_mode(k: &Mat<f64>, y: &[f64], lik: Likelihood, warm_a: Option<&[f64]>, opts: NewtonOptions) -> Result<LaplacePosterior, GpError> {
+pub fn laplace_mode(
+    k: &Mat<f64>,
+    y: &[f64],
+    lik: Likelihood,
+    warm_a: Option<&[f64]>,
+    opts: NewtonOptions,
+) -> Result<LaplacePosterior, GpError> {
     let n = y.len();
     let zero = vec![0.0; n];
     let mut a = zero.clone();
@@ -256,7 +262,12 @@ mod tests {
                     let mut tm = kern.theta.clone();
                     tm[j] -= h;
                     let num = (lml(&tp) - lml(&tm)) / (2.0 * h);
-                    assert!((g[j] - num).abs() < 1e-5 * num.abs().max(1e-2), "{lik:?} {:?} θ{j}: {} vs {num}", kern.kind, g[j]);
+                    assert!(
+                        (g[j] - num).abs() < 1e-5 * num.abs().max(1e-2),
+                        "{lik:?} {:?} θ{j}: {} vs {num}",
+                        kern.kind,
+                        g[j]
+                    );
                 }
             }
         }

@@ -228,7 +228,11 @@ pub(crate) mod tests {
         for i in 0..n {
             for j in 0..n {
                 let want = a[(i, j)] + if i == j { jitter } else { 0.0 };
-                assert!((r[(i, j)] - want).abs() < 1e-9 * 100.0, "({i}, {j}): {} vs {want}, jitter {jitter}", r[(i, j)]);
+                assert!(
+                    (r[(i, j)] - want).abs() < 1e-9 * 100.0,
+                    "({i}, {j}): {} vs {want}, jitter {jitter}",
+                    r[(i, j)]
+                );
             }
         }
         // Not positive definite at all: an error, not a panic.

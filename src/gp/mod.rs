@@ -65,7 +65,12 @@ pub struct HyperBounds {
 
 impl Default for HyperBounds {
     fn default() -> Self {
-        HyperBounds { length_scale: (1e-2, 1e3), signal_variance: (1e-4, 1e4), alpha: (1e-6, 1e4), noise_variance: (1e-8, 1e2) }
+        HyperBounds {
+            length_scale: (1e-2, 1e3),
+            signal_variance: (1e-4, 1e4),
+            alpha: (1e-6, 1e4),
+            noise_variance: (1e-8, 1e2),
+        }
     }
 }
 
@@ -94,7 +99,8 @@ impl HyperBounds {
 pub fn restart_starts(theta0: &[f64], lo: &[f64], hi: &[f64], restarts: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut out = vec![theta0.to_vec()];
     for r in 0..restarts {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(r as u64 + 1)));
+        let mut rng =
+            rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ (0x9E37_79B9_7F4A_7C15u64.wrapping_mul(r as u64 + 1)));
         out.push(
             theta0
                 .iter()
@@ -128,7 +134,11 @@ impl Standardizer {
         let scale = (0..d)
             .map(|j| {
                 let v = rows.iter().map(|r| (r[j] - mean[j]).powi(2)).sum::<f64>() / n;
-                if v > 0.0 && v.is_finite() { v.sqrt() } else { 1.0 }
+                if v > 0.0 && v.is_finite() {
+                    v.sqrt()
+                } else {
+                    1.0
+                }
             })
             .collect();
         Standardizer { mean, scale }

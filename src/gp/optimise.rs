@@ -106,7 +106,8 @@ where
         return OptResult { x, f: fx, evaluations: evals, iterations: 0, stop: StopReason::LineSearch };
     }
     while iters < opts.max_iterations {
-        let free: Vec<bool> = (0..n).map(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0))).collect();
+        let free: Vec<bool> =
+            (0..n).map(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0))).collect();
         let pg: Vec<f64> = (0..n).map(|i| if free[i] { g[i] } else { 0.0 }).collect();
         let pg_norm = pg.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         if pg_norm < opts.gtol {
@@ -237,7 +238,13 @@ mod tests {
     #[test]
     fn unbounded_descent_ends_at_bound_without_nan() {
         // f decreases without limit as x grows and turns NaN beyond 50: the bound at 20 stops it.
-        let f = |x: &[f64]| if x[0] > 50.0 { (f64::NAN, vec![f64::NAN]) } else { (-x[0].ln_1p(), vec![-1.0 / (1.0 + x[0])]) };
+        let f = |x: &[f64]| {
+            if x[0] > 50.0 {
+                (f64::NAN, vec![f64::NAN])
+            } else {
+                (-x[0].ln_1p(), vec![-1.0 / (1.0 + x[0])])
+            }
+        };
         let r = minimize(f, &[0.0], &[0.0], &[20.0], &OptOptions::default());
         assert_eq!(r.x, vec![20.0]);
         assert!(r.f.is_finite());

@@ -33,7 +33,12 @@ pub struct GprPosterior {
 }
 
 /// Log marginal likelihood (Alg. 2.1) and, if asked, its gradient in θ (eq. 5.9).
-pub fn gpr_lml(kernel: &Kernel, x: &Inputs, y: &[f64], with_grad: bool) -> Result<(GprPosterior, Option<Vec<f64>>), GpError> {
+pub fn gpr_lml(
+    kernel: &Kernel,
+    x: &Inputs,
+    y: &[f64],
+    with_grad: bool,
+) -> Result<(GprPosterior, Option<Vec<f64>>), GpError> {
     let n = x.n;
     let mut l = kernel.gram(x);
     let jitter = chol_in_place(&mut l, "regression covariance K + noise")?;
@@ -86,7 +91,11 @@ pub fn fit_gpr(
 ) -> Result<(Kernel, GprPosterior, FitReport), GpError> {
     if !optimize {
         let (post, _) = gpr_lml(kernel0, x, y, false)?;
-        return Ok((kernel0.clone(), post, FitReport { evaluations: 1, iterations: 0, stop: StopReason::Fixed, best_start: 0 }));
+        return Ok((
+            kernel0.clone(),
+            post,
+            FitReport { evaluations: 1, iterations: 0, stop: StopReason::Fixed, best_start: 0 },
+        ));
     }
     let (lo, hi) = bounds.for_kernel(kernel0, x.d);
     let mut best: Option<(f64, Vec<f64>, usize)> = None;
@@ -109,7 +118,8 @@ pub fn fit_gpr(
             stop = res.stop;
         }
     }
-    let (_, theta, best_start) = best.ok_or_else(|| GpError::NonFinite { what: "regression marginal likelihood at every start".into() })?;
+    let (_, theta, best_start) =
+        best.ok_or_else(|| GpError::NonFinite { what: "regression marginal likelihood at every start".into() })?;
     let kernel = Kernel { kind: kernel0.kind, theta };
     let (post, _) = gpr_lml(&kernel, x, y, false)?;
     Ok((kernel, post, FitReport { evaluations, iterations, stop, best_start }))
@@ -165,7 +175,10 @@ impl GprModel {
         let text = std::fs::read_to_string(path).map_err(|e| io(e.to_string()))?;
         let mut m: GprModel = serde_json::from_str(&text).map_err(|e| io(format!("not a gpr model: {e}")))?;
         let n = m.x_train.n;
-        if m.features.len() != m.x_train.d || m.x_train.data.len() != n * m.x_train.d || m.outputs.iter().any(|o| o.alpha.len() != n) {
+        if m.features.len() != m.x_train.d
+            || m.x_train.data.len() != n * m.x_train.d
+            || m.outputs.iter().any(|o| o.alpha.len() != n)
+        {
             return Err(io("inconsistent model sizes (training inputs, weights and features disagree)".into()));
         }
         for o in &mut m.outputs {
@@ -180,7 +193,8 @@ impl GprModel {
     }
 
     pub fn save(&self, path: &Path) -> Result<(), GpError> {
-        let text = serde_json::to_string(self).map_err(|e| GpError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let text = serde_json::to_string(self)
+            .map_err(|e| GpError::Io { path: path.to_path_buf(), message: e.to_string() })?;
         std::fs::write(path, text).map_err(|e| GpError::Io { path: path.to_path_buf(), message: e.to_string() })
     }
 
@@ -247,7 +261,8 @@ mod tests {
                 kp.theta[j] += h;
                 let mut km = k.clone();
                 km.theta[j] -= h;
-                let num = (gpr_lml(&kp, &x, &y, false).unwrap().0.lml - gpr_lml(&km, &x, &y, false).unwrap().0.lml) / (2.0 * h);
+                let num = (gpr_lml(&kp, &x, &y, false).unwrap().0.lml - gpr_lml(&km, &x, &y, false).unwrap().0.lml)
+                    / (2.0 * h);
                 assert!((g[j] - num).abs() < 1e-5 * num.abs().max(1e-2), "{:?} θ{j}: {} vs {num}", k.kind, g[j]);
             }
         }

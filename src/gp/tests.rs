@@ -17,7 +17,8 @@ fn results_do_not_depend_on_thread_count() {
         pool.install(|| {
             let mut out = Vec::new();
             for method in [Method::Laplace, Method::Ep] {
-                let mut cfg = GpcConfig::new(method, Likelihood::Probit, Kernel::new(KernelKind::SeIso, 4, 1.0, 1.0, 0.0));
+                let mut cfg =
+                    GpcConfig::new(method, Likelihood::Probit, Kernel::new(KernelKind::SeIso, 4, 1.0, 1.0, 0.0));
                 cfg.opt.max_iterations = 5;
                 let fit = fit_gpc(&x, &y, &cfg).unwrap();
                 out.push(fit.lml.to_bits());
@@ -39,10 +40,12 @@ fn results_do_not_depend_on_thread_count() {
 fn separable_data_ends_at_a_bound_without_nan() {
     // Two well-separated clusters: EP's signal variance wants to grow without limit.
     let n = 40;
-    let data: Vec<f64> = (0..n).flat_map(|i| {
-        let s = if i < n / 2 { -3.0 } else { 3.0 };
-        [s + 0.01 * i as f64, 0.02 * (i % 7) as f64]
-    }).collect();
+    let data: Vec<f64> = (0..n)
+        .flat_map(|i| {
+            let s = if i < n / 2 { -3.0 } else { 3.0 };
+            [s + 0.01 * i as f64, 0.02 * (i % 7) as f64]
+        })
+        .collect();
     let x = Inputs { n, d: 2, data };
     let y: Vec<f64> = (0..n).map(|i| if i < n / 2 { -1.0 } else { 1.0 }).collect();
     for method in [Method::Ep, Method::Laplace] {
@@ -51,7 +54,13 @@ fn separable_data_ends_at_a_bound_without_nan() {
         assert!(fit.lml.is_finite() && fit.kernel.theta.iter().all(|t| t.is_finite()), "{method:?}");
         let (_, hi) = cfg.bounds.for_kernel(&cfg.kernel, 2);
         assert!(fit.kernel.theta.iter().zip(&hi).all(|(t, h)| t <= h), "{method:?}: within bounds");
-        eprintln!("separable {method:?}: sf² {:.3e}, ℓ {:.3}, lml {:.4}, stop {:?}", fit.kernel.signal_variance(), fit.kernel.length_scale(), fit.lml, fit.report.stop);
+        eprintln!(
+            "separable {method:?}: sf² {:.3e}, ℓ {:.3}, lml {:.4}, stop {:?}",
+            fit.kernel.signal_variance(),
+            fit.kernel.length_scale(),
+            fit.lml,
+            fit.report.stop
+        );
         assert!(fit.lml > -10.0, "{method:?}: lml {} (chance is 40 ln ½ ≈ −27.7)", fit.lml);
     }
 }
@@ -67,7 +76,8 @@ fn logit_with_ep_is_rejected() {
 
 #[test]
 fn gpc_model_round_trip_predicts_the_same() {
-    let raw: Vec<Vec<f64>> = (0..50).map(|i| vec![(i as f64 * 0.37).sin() * 5.0 + 10.0, (i as f64 * 0.11).cos()]).collect();
+    let raw: Vec<Vec<f64>> =
+        (0..50).map(|i| vec![(i as f64 * 0.37).sin() * 5.0 + 10.0, (i as f64 * 0.11).cos()]).collect();
     let y: Vec<f64> = raw.iter().map(|r| if r[0] > 10.0 { 1.0 } else { -1.0 }).collect();
     let st = Standardizer::fit(&raw);
     let x = st.apply_all(&raw);
@@ -104,7 +114,13 @@ fn gpr_model_round_trip_and_noise_in_variance() {
     let k0 = Kernel::new(KernelKind::SeArdNoise, 2, 1.0, 1.0, 0.01);
     let (k, post, _) = regression::fit_gpr(&x, &yn, &k0, true, 0, 1, &HyperBounds::default()).unwrap();
     let t = GprTargetModel::new("ya", k.clone(), &post, mean, sd, 40);
-    let m = GprModel { features: vec!["a".into(), "b".into()], targets: vec!["ya".into()], standardizer: st, x_train: x, outputs: vec![t] };
+    let m = GprModel {
+        features: vec!["a".into(), "b".into()],
+        targets: vec!["ya".into()],
+        standardizer: st,
+        x_train: x,
+        outputs: vec![t],
+    };
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("g.json");
     m.save(&path).unwrap();
@@ -117,9 +133,33 @@ fn gpr_model_round_trip_and_noise_in_variance() {
 // scikit-learn 1.9.1, numpy 2.4.6; labels ++-+--++-+++--+++---+--+
 // (length_scale, signal_variance, lml, dlml/dln_ell, dlml/dln_sf2, [p(+1) at 3 test points], [latent mean there])
 const SKLEARN_REFERENCE: [(f64, f64, f64, f64, f64, [f64; 3], [f64; 3]); 3] = [
-    (1.0, 1.0, -17.31561645198542, -0.8980088639246308, -0.44554856679243277, [0.5067563706965252, 0.4986409544153938, 0.5936155829931238], [0.029538541911307892, -0.006220821555531128, 0.4154483391664059]),
-    (0.6, 4.0, -17.663693665302645, -0.374967498154678, -0.8204268842645808, [0.5015418137186858, 0.5266983905650164, 0.7050267669979462], [0.007952058781215576, 0.15484742487502146, 1.1017301609480872]),
-    (2.5, 0.5, -17.19417695643815, 0.004325738385133547, -0.3580451047669296, [0.5108268450728559, 0.5022495533301488, 0.5664734903042756], [0.04500269848920306, 0.009541486655797113, 0.27938651685154703]),
+    (
+        1.0,
+        1.0,
+        -17.31561645198542,
+        -0.8980088639246308,
+        -0.44554856679243277,
+        [0.5067563706965252, 0.4986409544153938, 0.5936155829931238],
+        [0.029538541911307892, -0.006220821555531128, 0.4154483391664059],
+    ),
+    (
+        0.6,
+        4.0,
+        -17.663693665302645,
+        -0.374967498154678,
+        -0.8204268842645808,
+        [0.5015418137186858, 0.5266983905650164, 0.7050267669979462],
+        [0.007952058781215576, 0.15484742487502146, 1.1017301609480872],
+    ),
+    (
+        2.5,
+        0.5,
+        -17.19417695643815,
+        0.004325738385133547,
+        -0.3580451047669296,
+        [0.5108268450728559, 0.5022495533301488, 0.5664734903042756],
+        [0.04500269848920306, 0.009541486655797113, 0.27938651685154703],
+    ),
 ];
 
 /// The data of `tools/sklearn_reference.py`: exact binary fractions, labels as printed there.
@@ -142,7 +182,10 @@ fn laplace_logit_agrees_with_scikit_learn() {
         let p = laplace::laplace_mode(&k, &y, Likelihood::Logit, None, laplace::NewtonOptions::default()).unwrap();
         assert!((p.lml - lml).abs() < 1e-8, "ℓ={ell} sf²={sf2}: lml {} vs sklearn {lml}", p.lml);
         let g = laplace::laplace_gradient(&kern, &x, &k, &p);
-        assert!((g[0] - g_ell).abs() < 1e-7 && (g[1] - g_sf2).abs() < 1e-7, "gradient {g:?} vs sklearn ({g_ell}, {g_sf2})");
+        assert!(
+            (g[0] - g_ell).abs() < 1e-7 && (g[1] - g_sf2).abs() < 1e-7,
+            "gradient {g:?} vs sklearn ({g_ell}, {g_sf2})"
+        );
         for (t, row) in xt.iter().enumerate() {
             let ks = kern.cross(&x, row);
             let (m, v) = laplace::laplace_predict_latent(&ks, kern.prior_variance(), &p.dlogp, &p.sqrt_w, &p.l);

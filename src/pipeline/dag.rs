@@ -37,7 +37,12 @@ pub fn mermaid(p: &Pipeline) -> String {
 pub fn dot(p: &Pipeline) -> String {
     let mut s = format!("digraph \"{}\" {{\n  rankdir=TB;\n  node [shape=box];\n", p.name);
     for (i, inst) in p.instances.iter().enumerate() {
-        s.push_str(&format!("  {} [label=\"{}\\n({})\"];\n", node_id(i), inst.name.replace('"', "'"), inst.kind.kind()));
+        s.push_str(&format!(
+            "  {} [label=\"{}\\n({})\"];\n",
+            node_id(i),
+            inst.name.replace('"', "'"),
+            inst.kind.kind()
+        ));
     }
     for (a, b, l) in edges(p) {
         s.push_str(&format!("  {} -> {} [label=\"{}\"];\n", node_id(a), node_id(b), l));

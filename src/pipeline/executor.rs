@@ -76,7 +76,10 @@ pub enum Freshness {
 }
 
 /// Current content hashes of the upstream outputs, or the first stale upstream.
-fn input_hashes(inst: &Instance, known: &BTreeMap<String, BTreeMap<String, String>>) -> Result<BTreeMap<String, Vec<String>>, Dirty> {
+fn input_hashes(
+    inst: &Instance,
+    known: &BTreeMap<String, BTreeMap<String, String>>,
+) -> Result<BTreeMap<String, Vec<String>>, Dirty> {
     let mut out = BTreeMap::new();
     for (name, refs) in &inst.inputs {
         let mut hs = Vec::new();
@@ -108,7 +111,14 @@ pub fn evaluate(
         Ok(h) => h,
         Err(reason) => return Freshness::Stale { reason, fingerprint: None, input_hashes: None },
     };
-    let fp = FingerprintInput { kind: inst.kind.kind(), version: inst.kind.version(), params: &inst.params.json, seed: p.seed, inputs: &inputs }.hash();
+    let fp = FingerprintInput {
+        kind: inst.kind.kind(),
+        version: inst.kind.version(),
+        params: &inst.params.json,
+        seed: p.seed,
+        inputs: &inputs,
+    }
+    .hash();
     let stale = |reason| Freshness::Stale { reason, fingerprint: Some(fp.clone()), input_hashes: Some(inputs.clone()) };
     let st = match state::load_state(&dirs.state_file(&p.name, &inst.name)) {
         Ok(Some(st)) => st,
@@ -133,8 +143,17 @@ pub fn evaluate(
                 Some((k, now)) => {
                     // The first upstream output whose content hash differs from the recorded one.
                     let old = st.inputs.get(k).cloned().unwrap_or_default();
-                    let pos = now.iter().zip(old.iter().map(Some).chain(std::iter::repeat(None))).position(|(n, o)| Some(n) != o).unwrap_or(0);
-                    let up = inst.inputs.get(k).and_then(|r| r.get(pos).or(r.first())).map(|r| r.stage.clone()).unwrap_or_default();
+                    let pos = now
+                        .iter()
+                        .zip(old.iter().map(Some).chain(std::iter::repeat(None)))
+                        .position(|(n, o)| Some(n) != o)
+                        .unwrap_or(0);
+                    let up = inst
+                        .inputs
+                        .get(k)
+                        .and_then(|r| r.get(pos).or(r.first()))
+                        .map(|r| r.stage.clone())
+                        .unwrap_or_default();
                     (k.clone(), up)
                 }
                 None => ("?".into(), String::new()),
@@ -173,7 +192,8 @@ pub fn select(p: &Pipeline, targets: &[String]) -> Result<Vec<usize>> {
     let mut want = vec![false; p.instances.len()];
     let mut stack = Vec::new();
     for t in targets {
-        let hits: Vec<usize> = p.instances.iter().enumerate().filter(|(_, i)| &i.name == t || &i.base == t).map(|(k, _)| k).collect();
+        let hits: Vec<usize> =
+            p.instances.iter().enumerate().filter(|(_, i)| &i.name == t || &i.base == t).map(|(k, _)| k).collect();
         if hits.is_empty() {
             let names: Vec<&str> = p.instances.iter().map(|i| i.base.as_str()).collect();
             return Err(anyhow!("no stage `{t}` in {}{}", p.file.display(), super::suggest::did_you_mean(t, &names)));
@@ -198,7 +218,12 @@ struct Job {
 }
 
 /// Runs the pipeline; calls `on_stage` as each stage finishes (in completion order).
-pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl FnMut(&StageReport)) -> Result<Vec<StageReport>> {
+pub fn run(
+    p: &Pipeline,
+    workspace: &Path,
+    opts: &RunOptions,
+    mut on_stage: impl FnMut(&StageReport),
+) -> Result<Vec<StageReport>> {
     let dirs = Dirs::new(workspace);
     let selected = select(p, &opts.targets)?;
     if !opts.dry_run {
@@ -220,13 +245,16 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
             while k < pending.len() {
                 let idx = pending[k];
                 let inst = &p.instances[idx];
-                let ups: Vec<usize> = inst.inputs.values().flatten().map(|r| p.index(&r.stage).expect("resolved")).collect();
+                let ups: Vec<usize> =
+                    inst.inputs.values().flatten().map(|r| p.index(&r.stage).expect("resolved")).collect();
                 let blocked = ups.iter().any(|u| selected.contains(u) && !reports.contains_key(u));
                 if blocked {
                     k += 1;
                     continue;
                 }
-                let upstream_failed = ups.iter().find(|u| reports.get(u).is_some_and(|r| matches!(r.status, Status::Failed | Status::Skipped)));
+                let upstream_failed = ups
+                    .iter()
+                    .find(|u| reports.get(u).is_some_and(|r| matches!(r.status, Status::Failed | Status::Skipped)));
                 if let Some(u) = upstream_failed {
                     let rep = skipped(inst, &p.instances[*u].name);
                     on_stage(&rep);
@@ -242,14 +270,19 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
                 let forced = opts.force && is_target(inst, &opts.targets);
                 match evaluate(p, inst, &dirs, workspace, &known, opts.verify) {
                     Freshness::Fresh(st) if !forced => {
-                        known.insert(inst.name.clone(), st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect());
+                        known.insert(
+                            inst.name.clone(),
+                            st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect(),
+                        );
                         let rep = report_of(inst, Status::Cached, None, false, &st, 0.0);
                         on_stage(&rep);
                         reports.insert(idx, rep);
                     }
                     fresh_or_stale => {
                         let (reason, fp, ih) = match fresh_or_stale {
-                            Freshness::Fresh(st) => (Dirty::Forced, Some(st.fingerprint.clone()), Some(st.inputs.clone())),
+                            Freshness::Fresh(st) => {
+                                (Dirty::Forced, Some(st.fingerprint.clone()), Some(st.inputs.clone()))
+                            }
                             Freshness::Stale { reason, fingerprint, input_hashes } => {
                                 (if forced { Dirty::Forced } else { reason }, fingerprint, input_hashes)
                             }
@@ -308,25 +341,26 @@ pub fn run(p: &Pipeline, workspace: &Path, opts: &RunOptions, mut on_stage: impl
             let inst = &p.instances[idx];
             let rep = match res {
                 Ok((st, restored)) => {
-                    known.insert(inst.name.clone(), st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect());
+                    known.insert(
+                        inst.name.clone(),
+                        st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect(),
+                    );
                     let status = if restored { Status::Cached } else { Status::Ran };
                     report_of(inst, status, Some(job.reason), restored, &st, if restored { secs } else { st.seconds })
                 }
-                Err(e) => {
-                    StageReport {
-                        stage: inst.name.clone(),
-                        kind: inst.kind.kind().into(),
-                        params: inst.params.json.clone(),
-                        status: Status::Failed,
-                        reason: Some(job.reason),
-                        restored: false,
-                        seconds: secs,
-                        fingerprint: job.fingerprint.clone(),
-                        metrics: Metrics::new(),
-                        outputs: outputs_of(inst),
-                        error: Some(format!("{e:#}")),
-                    }
-                }
+                Err(e) => StageReport {
+                    stage: inst.name.clone(),
+                    kind: inst.kind.kind().into(),
+                    params: inst.params.json.clone(),
+                    status: Status::Failed,
+                    reason: Some(job.reason),
+                    restored: false,
+                    seconds: secs,
+                    fingerprint: job.fingerprint.clone(),
+                    metrics: Metrics::new(),
+                    outputs: outputs_of(inst),
+                    error: Some(format!("{e:#}")),
+                },
             };
             on_stage(&rep);
             reports.insert(idx, rep);
@@ -357,7 +391,14 @@ fn skipped(inst: &Instance, because: &str) -> StageReport {
     }
 }
 
-fn report_of(inst: &Instance, status: Status, reason: Option<Dirty>, restored: bool, st: &StageState, seconds: f64) -> StageReport {
+fn report_of(
+    inst: &Instance,
+    status: Status,
+    reason: Option<Dirty>,
+    restored: bool,
+    st: &StageState,
+    seconds: f64,
+) -> StageReport {
     StageReport {
         stage: inst.name.clone(),
         kind: inst.kind.kind().into(),
@@ -375,7 +416,15 @@ fn report_of(inst: &Instance, status: Status, reason: Option<Dirty>, restored: b
 
 /// Restores from the run cache or runs the stage, then commits. Returns the new state
 /// and whether it was a restore.
-fn execute(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job, opts: &RunOptions, forced: bool) -> Result<(StageState, bool)> {
+fn execute(
+    p: &Pipeline,
+    inst: &Instance,
+    dirs: &Dirs,
+    ws: &Path,
+    job: &Job,
+    opts: &RunOptions,
+    forced: bool,
+) -> Result<(StageState, bool)> {
     if is_source(inst) {
         return run_source(p, inst, dirs, ws, job);
     }
@@ -418,7 +467,11 @@ fn execute(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job, opt
         fingerprint: job.fingerprint.clone(),
         params_json: inst.params.json.clone(),
         inputs,
-        input_stages: inst.inputs.iter().map(|(n, refs)| (n.clone(), refs.iter().map(|r| r.stage.clone()).collect())).collect(),
+        input_stages: inst
+            .inputs
+            .iter()
+            .map(|(n, refs)| (n.clone(), refs.iter().map(|r| r.stage.clone()).collect()))
+            .collect(),
         outputs: outputs.clone(),
         show_progress: opts.show_progress,
     };
@@ -443,7 +496,11 @@ fn execute(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job, opt
         }
         Err(panic) => {
             let _ = fs::remove_dir_all(&tmp);
-            let msg = panic.downcast_ref::<String>().cloned().or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
+            let msg = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
             return Err(anyhow!("stage `{}` ({}) panicked: {msg}", inst.name, inst.kind.kind()));
         }
     };
@@ -536,7 +593,9 @@ fn try_restore(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job)
     let cache = dirs.cache_dir(&job.fingerprint);
     let Ok(bytes) = fs::read(cache.join("record.json")) else { return Ok(None) };
     let Ok(mut st) = serde_json::from_slice::<StageState>(&bytes) else { return Ok(None) };
-    let Some(hashes) = fs::read(cache.join("hashes.json")).ok().and_then(|b| serde_json::from_slice::<BTreeMap<String, String>>(&b).ok())
+    let Some(hashes) = fs::read(cache.join("hashes.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<BTreeMap<String, String>>(&b).ok())
     else {
         return Ok(None);
     };
@@ -553,7 +612,14 @@ fn try_restore(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job)
 }
 
 /// The state recorded for a finished stage.
-fn new_state(p: &Pipeline, inst: &Instance, job: &Job, outputs: BTreeMap<String, state::OutputRecord>, metrics: Metrics, seconds: f64) -> StageState {
+fn new_state(
+    p: &Pipeline,
+    inst: &Instance,
+    job: &Job,
+    outputs: BTreeMap<String, state::OutputRecord>,
+    metrics: Metrics,
+    seconds: f64,
+) -> StageState {
     StageState {
         fingerprint: job.fingerprint.clone(),
         kind: inst.kind.kind().into(),
@@ -579,7 +645,8 @@ fn run_source(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job) 
     let rec = state::record_output(ws, rel).with_context(|| format!("hashing {}", abs.display()))?;
     let bytes: u64 = rec.stamps.iter().map(|s| s.size).sum();
     let outputs = BTreeMap::from([("data".to_string(), rec)]);
-    let st = new_state(p, inst, job, outputs, Metrics::from([("bytes".into(), bytes as f64)]), t0.elapsed().as_secs_f64());
+    let st =
+        new_state(p, inst, job, outputs, Metrics::from([("bytes".into(), bytes as f64)]), t0.elapsed().as_secs_f64());
     state::save_state(&dirs.state_file(&p.name, &inst.name), &st)?;
     Ok((st, false))
 }
@@ -595,7 +662,9 @@ pub fn status(p: &Pipeline, workspace: &Path, verify: bool) -> Vec<(String, Stri
                 known.insert(inst.name.clone(), st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect());
                 out.push((inst.name.clone(), inst.kind.kind().to_string(), None));
             }
-            Freshness::Stale { reason, .. } => out.push((inst.name.clone(), inst.kind.kind().to_string(), Some(reason))),
+            Freshness::Stale { reason, .. } => {
+                out.push((inst.name.clone(), inst.kind.kind().to_string(), Some(reason)))
+            }
         }
     }
     out

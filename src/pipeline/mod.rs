@@ -2,12 +2,12 @@
 //! freshness (state), the executor, the run tracker and the workspace lock.
 //! It knows nothing about bipeds or Gaussian processes.
 
-pub mod context;
-pub mod spec;
-pub mod suggest;
-pub mod tracker;
 pub mod clock;
+pub mod context;
 pub mod dag;
 pub mod executor;
 pub mod lock;
+pub mod spec;
 pub mod state;
+pub mod suggest;
+pub mod tracker;

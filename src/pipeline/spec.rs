@@ -45,7 +45,13 @@ impl SpecError {
     }
     /// An error not tied to a place in the file (e.g. a `--set` override).
     fn plain(file: &Path, message: String) -> Self {
-        Self { file: file.to_path_buf(), line: 0, column: 0, rendered: format!("{}: {message}", file.display()), message }
+        Self {
+            file: file.to_path_buf(),
+            line: 0,
+            column: 0,
+            rendered: format!("{}: {message}", file.display()),
+            message,
+        }
     }
 }
 
@@ -135,9 +141,7 @@ pub struct Override {
 
 impl Override {
     pub fn parse(s: &str) -> Result<Self, String> {
-        let (lhs, value) = s
-            .split_once('=')
-            .ok_or_else(|| format!("--set {s}: expected STAGE.KEY=VALUE"))?;
+        let (lhs, value) = s.split_once('=').ok_or_else(|| format!("--set {s}: expected STAGE.KEY=VALUE"))?;
         let (stage, key) = lhs
             .rsplit_once('.')
             .ok_or_else(|| format!("--set {s}: expected STAGE.KEY=VALUE (no `.` between stage and key)"))?;
@@ -165,8 +169,8 @@ fn value_label(v: &toml::Value) -> String {
 
 /// Reads and validates a pipeline file with overrides. Nothing is written.
 pub fn load(file: &Path, overrides: &[Override]) -> Result<Pipeline, SpecError> {
-    let src = std::fs::read_to_string(file)
-        .map_err(|e| SpecError::plain(file, format!("cannot read pipeline file: {e}")))?;
+    let src =
+        std::fs::read_to_string(file).map_err(|e| SpecError::plain(file, format!("cannot read pipeline file: {e}")))?;
     parse(file, &src, overrides)
 }
 
@@ -191,7 +195,13 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
             let names: Vec<&String> = raw.stages.keys().collect();
             return Err(SpecError::plain(
                 file,
-                format!("--set {}.{}: no stage `{}` in this pipeline{}", o.stage, o.key, o.stage, did_you_mean(&o.stage, &names)),
+                format!(
+                    "--set {}.{}: no stage `{}` in this pipeline{}",
+                    o.stage,
+                    o.key,
+                    o.stage,
+                    did_you_mean(&o.stage, &names)
+                ),
             ));
         }
     }
@@ -215,7 +225,10 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
         let mut combos: Vec<Vec<(String, toml::Value)>> = vec![vec![]];
         for (key, values) in &st.matrix {
             if st.params.contains_key(key) {
-                return Err(err(Some(values.span()), format!("parameter `{key}` is set both in `params` and in `matrix`")));
+                return Err(err(
+                    Some(values.span()),
+                    format!("parameter `{key}` is set both in `params` and in `matrix`"),
+                ));
             }
             if values.get_ref().is_empty() {
                 return Err(err(Some(values.span()), format!("matrix key `{key}` needs at least one value")));
@@ -267,7 +280,10 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
                     let list = if names.is_empty() { "none".to_string() } else { names.join(", ") };
                     err(
                         Some(refs.span()),
-                        format!("stage `{name}` ({kind_name}): unknown input `{iname}`{} (inputs: {list})", did_you_mean(iname, &names)),
+                        format!(
+                            "stage `{name}` ({kind_name}): unknown input `{iname}`{} (inputs: {list})",
+                            did_you_mean(iname, &names)
+                        ),
                     )
                 })?;
                 let list = match refs.get_ref() {
@@ -275,12 +291,18 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
                     InputRefs::Many(v) => v.clone(),
                 };
                 if !decl.many && list.len() != 1 {
-                    return Err(err(Some(refs.span()), format!("stage `{name}`: input `{iname}` takes exactly one `stage.output`")));
+                    return Err(err(
+                        Some(refs.span()),
+                        format!("stage `{name}`: input `{iname}` takes exactly one `stage.output`"),
+                    ));
                 }
                 let mut parsed = Vec::new();
                 for s in list {
                     let (stage_ref, output) = s.rsplit_once('.').ok_or_else(|| {
-                        err(Some(refs.span()), format!("stage `{name}`: input `{iname}` = \"{s}\": expected \"stage.output\""))
+                        err(
+                            Some(refs.span()),
+                            format!("stage `{name}`: input `{iname}` = \"{s}\": expected \"stage.output\""),
+                        )
                     })?;
                     parsed.push(InputRef { stage: stage_ref.into(), output: output.into() });
                 }
@@ -289,7 +311,10 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
             }
             for d in &decls {
                 if d.required && !inputs.contains_key(d.name) {
-                    return Err(err(Some(st.kind.span()), format!("stage `{name}` ({kind_name}): missing input `{}` ({})", d.name, d.doc)));
+                    return Err(err(
+                        Some(st.kind.span()),
+                        format!("stage `{name}` ({kind_name}): missing input `{}` ({})", d.name, d.doc),
+                    ));
                 }
             }
 
@@ -302,15 +327,22 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
             for (oname, path) in &st.outputs {
                 if !decl_list.iter().any(|d| d.name == oname) {
                     let names: Vec<&str> = decl_list.iter().map(|d| d.name).collect();
-                    return Err(err(Some(path.span()), format!("stage `{name}`: unknown output `{oname}`{}", did_you_mean(oname, &names))));
+                    return Err(err(
+                        Some(path.span()),
+                        format!("stage `{name}`: unknown output `{oname}`{}", did_you_mean(oname, &names)),
+                    ));
                 }
             }
             for d in decl_list {
                 let path = match (st.outputs.get(d.name), d.root) {
                     (Some(p), _) if combo.is_empty() => PathBuf::from(p.get_ref()),
                     (Some(p), _) => PathBuf::from(p.get_ref()).join(name.split_once('@').map(|x| x.1).unwrap_or("")),
-                    (None, OutputRoot::Datasets) => PathBuf::from("datasets").join(&name).join(d.file.trim_end_matches('/')),
-                    (None, OutputRoot::Reports) => PathBuf::from("reports").join(raw.name.get_ref()).join(d.file.trim_end_matches('/')),
+                    (None, OutputRoot::Datasets) => {
+                        PathBuf::from("datasets").join(&name).join(d.file.trim_end_matches('/'))
+                    }
+                    (None, OutputRoot::Reports) => {
+                        PathBuf::from("reports").join(raw.name.get_ref()).join(d.file.trim_end_matches('/'))
+                    }
                     (None, OutputRoot::External) => PathBuf::from(&d.file),
                 };
                 outputs.insert(d.name.to_string(), (d, path));
@@ -342,15 +374,19 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
             let mut out = Vec::new();
             for r in refs {
                 let exact: Vec<&Instance> = instances.iter().filter(|i| i.name == r.stage).collect();
-                let family: Vec<&Instance> = instances.iter().filter(|i| i.base == r.stage && i.name != i.base).collect();
+                let family: Vec<&Instance> =
+                    instances.iter().filter(|i| i.base == r.stage && i.name != i.base).collect();
                 let targets: Vec<&Instance> = if !exact.is_empty() {
                     exact
                 } else if family.is_empty() {
-                    return Err(err(span, format!(
-                        "stage `{me_name}`: input `{iname}` refers to unknown stage `{}`{}",
-                        r.stage,
-                        did_you_mean(&r.stage, &names)
-                    )));
+                    return Err(err(
+                        span,
+                        format!(
+                            "stage `{me_name}`: input `{iname}` refers to unknown stage `{}`{}",
+                            r.stage,
+                            did_you_mean(&r.stage, &names)
+                        ),
+                    ));
                 } else {
                     // Instances agreeing on every matrix key both stages share; a list input
                     // takes all of them, a single input needs exactly one.
@@ -369,16 +405,22 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
                 for t in targets {
                     if !t.outputs.contains_key(&r.output) {
                         let onames: Vec<&String> = t.outputs.keys().collect();
-                        return Err(err(span, format!(
-                            "stage `{me_name}`: input `{iname}`: stage `{}` has no output `{}`{} (outputs: {})",
-                            t.name,
-                            r.output,
-                            did_you_mean(&r.output, &onames),
-                            onames.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
-                        )));
+                        return Err(err(
+                            span,
+                            format!(
+                                "stage `{me_name}`: input `{iname}`: stage `{}` has no output `{}`{} (outputs: {})",
+                                t.name,
+                                r.output,
+                                did_you_mean(&r.output, &onames),
+                                onames.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
+                            ),
+                        ));
                     }
                     if t.name == me_name {
-                        return Err(err(span, format!("stage `{me_name}`: input `{iname}` refers to the stage itself")));
+                        return Err(err(
+                            span,
+                            format!("stage `{me_name}`: input `{iname}` refers to the stage itself"),
+                        ));
                     }
                     out.push(InputRef { stage: t.name.clone(), output: r.output.clone() });
                 }
@@ -397,7 +439,12 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
                 if p == path || p.starts_with(path) || path.starts_with(p) {
                     return Err(err(
                         stage_spans.get(&inst.name).cloned(),
-                        format!("stage `{}` writes `{}`, which stage output `{who}` also writes (`{}`)", inst.name, path.display(), p.display()),
+                        format!(
+                            "stage `{}` writes `{}`, which stage output `{who}` also writes (`{}`)",
+                            inst.name,
+                            path.display(),
+                            p.display()
+                        ),
                     ));
                 }
             }

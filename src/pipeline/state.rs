@@ -98,7 +98,9 @@ impl std::fmt::Display for Dirty {
             Dirty::StateDamaged { message } => write!(f, "state file damaged ({message})"),
             Dirty::CodeVersionChanged { old, new } => write!(f, "stage code version changed from {old} to {new}"),
             Dirty::KindChanged { old, new } => write!(f, "kind changed from `{old}` to `{new}`"),
-            Dirty::ParamChanged { key, old, new } => write!(f, "the parameter `{key}` changed from {} to {}", show(old), show(new)),
+            Dirty::ParamChanged { key, old, new } => {
+                write!(f, "the parameter `{key}` changed from {} to {}", show(old), show(new))
+            }
             Dirty::SeedChanged { old, new } => write!(f, "the seed changed from {old} to {new}"),
             Dirty::InputChanged { input, upstream } => write!(f, "input `{input}` changed (from `{upstream}`)"),
             Dirty::UpstreamStale { upstream } => write!(f, "upstream stage `{upstream}` is stale"),
@@ -118,7 +120,10 @@ fn show(v: &serde_json::Value) -> String {
 }
 
 /// First parameter that differs between two canonical param objects.
-pub fn param_diff(old: &serde_json::Value, new: &serde_json::Value) -> Option<(String, serde_json::Value, serde_json::Value)> {
+pub fn param_diff(
+    old: &serde_json::Value,
+    new: &serde_json::Value,
+) -> Option<(String, serde_json::Value, serde_json::Value)> {
     let empty = serde_json::Map::new();
     let o = old.as_object().unwrap_or(&empty);
     let n = new.as_object().unwrap_or(&empty);
@@ -137,11 +142,7 @@ pub fn param_diff(old: &serde_json::Value, new: &serde_json::Value) -> Option<(S
 }
 
 fn mtime_ns(meta: &fs::Metadata) -> i128 {
-    meta.modified()
-        .ok()
-        .and_then(|t| t.duration_since(UNIX_EPOCH).ok())
-        .map(|d| d.as_nanos() as i128)
-        .unwrap_or(0)
+    meta.modified().ok().and_then(|t| t.duration_since(UNIX_EPOCH).ok()).map(|d| d.as_nanos() as i128).unwrap_or(0)
 }
 
 /// Files under `root` (itself if a file), sorted by relative path.
@@ -203,11 +204,7 @@ pub fn hash_path(root: &Path) -> std::io::Result<String> {
 /// Records an output as it is now on disk.
 pub fn record_output(workspace: &Path, rel_path: &Path) -> std::io::Result<OutputRecord> {
     let abs = workspace.join(rel_path);
-    Ok(OutputRecord {
-        path: rel_path.to_string_lossy().to_string(),
-        hash: hash_path(&abs)?,
-        stamps: stamps(&abs)?,
-    })
+    Ok(OutputRecord { path: rel_path.to_string_lossy().to_string(), hash: hash_path(&abs)?, stamps: stamps(&abs)? })
 }
 
 /// Whether an output on disk still matches its record: `None` if it does.
@@ -270,7 +267,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     use std::io::Write;
     let dir = path.parent().unwrap_or(Path::new("."));
     fs::create_dir_all(dir)?;
-    let tmp = dir.join(format!(".{}.tmp{}", path.file_name().and_then(|s| s.to_str()).unwrap_or("x"), std::process::id()));
+    let tmp =
+        dir.join(format!(".{}.tmp{}", path.file_name().and_then(|s| s.to_str()).unwrap_or("x"), std::process::id()));
     {
         let mut f = fs::File::create(&tmp)?;
         f.write_all(bytes)?;

@@ -17,10 +17,7 @@ pub fn edit_distance(a: &str, b: &str) -> usize {
 
 /// `", did you mean `x`?"` for the closest candidate within a third of the length, else `""`.
 pub fn did_you_mean<S: AsRef<str>>(word: &str, candidates: &[S]) -> String {
-    let best = candidates
-        .iter()
-        .map(|c| (edit_distance(word, c.as_ref()), c.as_ref()))
-        .min_by_key(|(d, _)| *d);
+    let best = candidates.iter().map(|c| (edit_distance(word, c.as_ref()), c.as_ref())).min_by_key(|(d, _)| *d);
     match best {
         Some((d, c)) if d <= (word.len().max(3) / 3).max(1) + 1 && d < word.len().max(c.len()) => {
             format!(", did you mean `{c}`?")

@@ -21,7 +21,8 @@ pub fn git_commit(dir: &Path) -> Option<String> {
 
 /// Whether tracked files differ from the commit (untracked files and generated data do not count).
 pub fn git_dirty(dir: &Path) -> Option<bool> {
-    let out = Command::new("git").arg("-C").arg(dir).args(["status", "--porcelain", "--untracked-files=no"]).output().ok()?;
+    let out =
+        Command::new("git").arg("-C").arg(dir).args(["status", "--porcelain", "--untracked-files=no"]).output().ok()?;
     out.status.success().then(|| !out.stdout.is_empty())
 }
 
@@ -106,10 +107,14 @@ pub fn new_run_id() -> String {
 pub fn load_all(dirs: &Dirs) -> Vec<RunRecord> {
     let mut out = Vec::new();
     let Ok(rd) = std::fs::read_dir(dirs.runs_dir()) else { return out };
-    let mut paths: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
+    let mut paths: Vec<PathBuf> =
+        rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
     paths.sort();
     for p in paths {
-        match std::fs::read(&p).map_err(|e| e.to_string()).and_then(|b| serde_json::from_slice::<RunRecord>(&b).map_err(|e| e.to_string())) {
+        match std::fs::read(&p)
+            .map_err(|e| e.to_string())
+            .and_then(|b| serde_json::from_slice::<RunRecord>(&b).map_err(|e| e.to_string()))
+        {
             Ok(r) => out.push(r),
             Err(e) => eprintln!("warning: skipping damaged run record {}: {e}", p.display()),
         }
@@ -125,18 +130,29 @@ pub fn find(dirs: &Dirs, id: &str) -> Result<RunRecord> {
     }
     if let Some(rest) = id.strip_prefix("latest") {
         let back: usize = rest.strip_prefix('~').map(|n| n.parse().unwrap_or(usize::MAX)).unwrap_or(0);
-        return all.iter().rev().nth(back).cloned().ok_or_else(|| anyhow!("only {} runs recorded; `{id}` does not exist", all.len()));
+        return all
+            .iter()
+            .rev()
+            .nth(back)
+            .cloned()
+            .ok_or_else(|| anyhow!("only {} runs recorded; `{id}` does not exist", all.len()));
     }
     let hits: Vec<&RunRecord> = all.iter().filter(|r| r.run_id.starts_with(id)).collect();
     match hits.as_slice() {
         [one] => Ok((*one).clone()),
         [] => Err(anyhow!("no run `{id}` (see `pipeline runs list`)")),
-        many => Err(anyhow!("run id `{id}` is ambiguous: {}", many.iter().map(|r| r.run_id.as_str()).collect::<Vec<_>>().join(", "))),
+        many => Err(anyhow!(
+            "run id `{id}` is ambiguous: {}",
+            many.iter().map(|r| r.run_id.as_str()).collect::<Vec<_>>().join(", ")
+        )),
     }
 }
 
 pub fn list_table(runs: &[RunRecord]) -> String {
-    let mut s = format!("{:<22} {:<20} {:<12} {:>4} {:>6} {:>6} {:>8}  {}\n", "run", "started", "pipeline", "ran", "cached", "failed", "seconds", "commit");
+    let mut s = format!(
+        "{:<22} {:<20} {:<12} {:>4} {:>6} {:>6} {:>8}  {}\n",
+        "run", "started", "pipeline", "ran", "cached", "failed", "seconds", "commit"
+    );
     for r in runs {
         let commit = r.git_commit.as_deref().map(|c| &c[..c.len().min(10)]).unwrap_or("-");
         let dirty = if r.git_dirty == Some(true) { "+dirty" } else { "" };
@@ -169,7 +185,14 @@ pub fn show(r: &RunRecord) -> String {
         r.seconds
     );
     for st in &r.stages {
-        s.push_str(&format!("  {:<8} {:<34} {:>9.2} s  {}  {}\n", st.status, st.stage, st.seconds, &st.fingerprint[..st.fingerprint.len().min(12)], st.reason.as_deref().unwrap_or("")));
+        s.push_str(&format!(
+            "  {:<8} {:<34} {:>9.2} s  {}  {}\n",
+            st.status,
+            st.stage,
+            st.seconds,
+            &st.fingerprint[..st.fingerprint.len().min(12)],
+            st.reason.as_deref().unwrap_or("")
+        ));
         if let Some(e) = &st.error {
             s.push_str(&format!("           error: {e}\n"));
         }
@@ -198,7 +221,9 @@ pub enum DiffRow {
 }
 
 pub fn diff(a: &RunRecord, b: &RunRecord) -> Vec<DiffRow> {
-    let by = |r: &RunRecord| -> BTreeMap<String, StageRecord> { r.stages.iter().map(|s| (s.stage.clone(), s.clone())).collect() };
+    let by = |r: &RunRecord| -> BTreeMap<String, StageRecord> {
+        r.stages.iter().map(|s| (s.stage.clone(), s.clone())).collect()
+    };
     let (sa, sb) = (by(a), by(b));
     let names: BTreeSet<&String> = sa.keys().chain(sb.keys()).collect();
     let mut rows = Vec::new();
@@ -236,7 +261,9 @@ pub fn diff_table(a: &RunRecord, b: &RunRecord, md: bool) -> String {
     let mut table: Vec<[String; 6]> = Vec::new();
     for r in &rows {
         table.push(match r {
-            DiffRow::Param { stage, key, a, b } => ["param".into(), stage.clone(), key.clone(), a.clone(), b.clone(), String::new()],
+            DiffRow::Param { stage, key, a, b } => {
+                ["param".into(), stage.clone(), key.clone(), a.clone(), b.clone(), String::new()]
+            }
             DiffRow::Metric { stage, metric, a, b } => {
                 let delta = match (a, b) {
                     (Some(x), Some(y)) => fmt_num(y - x),
@@ -257,8 +284,13 @@ pub fn diff_table(a: &RunRecord, b: &RunRecord, md: bool) -> String {
         }
         s
     } else {
-        let widths: Vec<usize> = (0..6).map(|i| table.iter().chain(std::iter::once(&head)).map(|r| r[i].chars().count()).max().unwrap_or(0)).collect();
-        let line = |r: &[String; 6]| r.iter().zip(&widths).map(|(c, w)| format!("{c:<w$}")).collect::<Vec<_>>().join("  ").trim_end().to_string() + "\n";
+        let widths: Vec<usize> = (0..6)
+            .map(|i| table.iter().chain(std::iter::once(&head)).map(|r| r[i].chars().count()).max().unwrap_or(0))
+            .collect();
+        let line = |r: &[String; 6]| {
+            r.iter().zip(&widths).map(|(c, w)| format!("{c:<w$}")).collect::<Vec<_>>().join("  ").trim_end().to_string()
+                + "\n"
+        };
         let mut s = line(&head);
         for r in &table {
             s.push_str(&line(r));
@@ -270,7 +302,8 @@ pub fn diff_table(a: &RunRecord, b: &RunRecord, md: bool) -> String {
 /// All metrics of all runs in long form: run_id, stage, metric, value (+ kind, status, started_at).
 pub fn export(dirs: &Dirs, path: &Path) -> Result<usize> {
     let runs = load_all(dirs);
-    let (mut run_id, mut started, mut stage, mut kind, mut metric, mut value) = (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut run_id, mut started, mut stage, mut kind, mut metric, mut value) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
     for r in &runs {
         for s in &r.stages {
             for (k, v) in &s.metrics {

@@ -16,7 +16,9 @@ pub fn level_segments(xs: &[f64], ys: &[f64], z: &[Vec<Option<f64>>], c: f64) ->
     for i in 0..xs.len() - 1 {
         for j in 0..ys.len() - 1 {
             let get = |a: usize, b: usize| z.get(a).and_then(|r| r.get(b)).copied().flatten();
-            let (Some(z00), Some(z10), Some(z11), Some(z01)) = (get(i, j), get(i + 1, j), get(i + 1, j + 1), get(i, j + 1)) else {
+            let (Some(z00), Some(z10), Some(z11), Some(z01)) =
+                (get(i, j), get(i + 1, j), get(i + 1, j + 1), get(i, j + 1))
+            else {
                 continue;
             };
             let (x0, x1, y0, y1) = (xs[i], xs[i + 1], ys[j], ys[j + 1]);

@@ -27,7 +27,14 @@ pub fn read_facts(workspace: &Path, pipeline: &str, stages: &[String]) -> Vec<St
     stages
         .iter()
         .map(|s| {
-            let mut f = StageFact { stage: s.clone(), kind: None, seconds: None, fingerprint: None, finished_at: None, problem: None };
+            let mut f = StageFact {
+                stage: s.clone(),
+                kind: None,
+                seconds: None,
+                fingerprint: None,
+                finished_at: None,
+                problem: None,
+            };
             match load_state(&dirs.state_file(pipeline, s)) {
                 Ok(Some(st)) => {
                     f.kind = Some(st.kind);
@@ -61,13 +68,17 @@ pub fn render(facts: &[StageFact], timings: &[(String, String, f64)], threads: u
         t.align[3] = Align::Left;
         t.align[4] = Align::Left;
         for f in facts {
-            let fp = f.fingerprint.as_deref().map(|x| format!("`{}`", &x[..x.len().min(16)])).unwrap_or_else(|| "—".into());
+            let fp =
+                f.fingerprint.as_deref().map(|x| format!("`{}`", &x[..x.len().min(16)])).unwrap_or_else(|| "—".into());
             t.push(vec![
                 format!("`{}`", f.stage),
                 f.kind.clone().unwrap_or_else(|| "—".into()),
                 fixed(f.seconds, 2),
                 fp,
-                f.finished_at.clone().or_else(|| f.problem.as_ref().map(|p| format!("state unreadable: {p}"))).unwrap_or_else(|| "—".into()),
+                f.finished_at
+                    .clone()
+                    .or_else(|| f.problem.as_ref().map(|p| format!("state unreadable: {p}")))
+                    .unwrap_or_else(|| "—".into()),
             ]);
         }
         s.push_str(&t.render());
@@ -100,14 +111,23 @@ mod tests {
                 finished_at: Some("2026-12-14T20:00:00Z".into()),
                 problem: None,
             },
-            StageFact { stage: "never".into(), kind: None, seconds: None, fingerprint: None, finished_at: None, problem: None },
+            StageFact {
+                stage: "never".into(),
+                kind: None,
+                seconds: None,
+                fingerprint: None,
+                finished_at: None,
+                problem: None,
+            },
         ];
         let s = render(&facts, &[("gpc@success_walk,ep".into(), "fit_seconds".into(), 3.14659)], 2, "abc123");
         let l: Vec<&str> = s.lines().collect();
         assert_eq!(l[0], "## Run facts");
         assert!(l.contains(&"|---|---|---:|---|---|"));
         assert!(l.contains(&"Report built with 2 rayon threads at git commit `abc123`."));
-        assert!(l.contains(&"| `gpc@success_walk,ep` | gpc_train | 12.35 | `0123456789abcdef` | 2026-12-14T20:00:00Z |"));
+        assert!(
+            l.contains(&"| `gpc@success_walk,ep` | gpc_train | 12.35 | `0123456789abcdef` | 2026-12-14T20:00:00Z |")
+        );
         assert!(l.contains(&"| `never` | — | — | — | — |"));
         assert!(l.contains(&"| `gpc@success_walk,ep` | `fit_seconds` | 3.15 |"));
     }

@@ -27,7 +27,10 @@ use std::path::{Path, PathBuf};
 use parquet::file::reader::{FileReader, SerializedFileReader};
 use polars::prelude::DataFrame;
 
-use super::sections::{classifier_of, Courses, Curve, GridTable, Inputs, Predictions, SectionsTable, StageMetrics, StairPoints, Stairs, Task};
+use super::sections::{
+    classifier_of, Courses, Curve, GridTable, Inputs, Predictions, SectionsTable, StageMetrics, StairPoints, Stairs,
+    Task,
+};
 use super::ReportError;
 use crate::data;
 
@@ -74,13 +77,24 @@ fn has(df: &DataFrame, c: &str) -> bool {
 }
 
 fn strings(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<String>, ReportError> {
-    let col = df.column(name).map_err(|_| ReportError::Column { path: path.into(), column: name.into(), message: "missing".into() })?;
-    let ca = col.str().map_err(|_| ReportError::Column { path: path.into(), column: name.into(), message: format!("is {}, expected text", col.dtype()) })?;
+    let col = df.column(name).map_err(|_| ReportError::Column {
+        path: path.into(),
+        column: name.into(),
+        message: "missing".into(),
+    })?;
+    let ca = col.str().map_err(|_| ReportError::Column {
+        path: path.into(),
+        column: name.into(),
+        message: format!("is {}, expected text", col.dtype()),
+    })?;
     ca.iter()
         .enumerate()
         .map(|(row, v)| {
-            v.map(str::to_string)
-                .ok_or_else(|| ReportError::Column { path: path.into(), column: name.into(), message: format!("row {row}: missing value (null)") })
+            v.map(str::to_string).ok_or_else(|| ReportError::Column {
+                path: path.into(),
+                column: name.into(),
+                message: format!("row {row}: missing value (null)"),
+            })
         })
         .collect()
 }
@@ -119,13 +133,21 @@ pub fn load(wired: &[Wired], params_of: &dyn Fn(&str) -> Option<serde_json::Valu
             continue;
         }
         if w.input == "metrics" {
-            return Err(ReportError::Input { path: w.path.clone(), message: "input `metrics` takes `<stage>.metrics` (a metrics.json file)".into() });
+            return Err(ReportError::Input {
+                path: w.path.clone(),
+                message: "input `metrics` takes `<stage>.metrics` (a metrics.json file)".into(),
+            });
         }
         let df = data::read_table(&w.path)?;
         let path = &w.path;
         let unknown = |expected: &str| ReportError::Input {
             path: path.clone(),
-            message: format!("input `{}` from stage `{}`: expected {expected}; the table has columns {}", w.input, w.stage, columns(&df)),
+            message: format!(
+                "input `{}` from stage `{}`: expected {expected}; the table has columns {}",
+                w.input,
+                w.stage,
+                columns(&df)
+            ),
         };
         match w.input.as_str() {
             "stairs" => {
@@ -172,17 +194,31 @@ pub fn load(wired: &[Wired], params_of: &dyn Fn(&str) -> Option<serde_json::Valu
                 let task = if w.input == "stepping" { Task::Stepping } else { Task::Walking };
                 let params = parquet_params(path);
                 if has(&df, "k") && (has(&df, "roll_deg") || has(&df, "speed_m_s")) {
-                    let (col, task) = if has(&df, "roll_deg") { ("roll_deg", Task::Stepping) } else { ("speed_m_s", Task::Walking) };
+                    let (col, task) =
+                        if has(&df, "roll_deg") { ("roll_deg", Task::Stepping) } else { ("speed_m_s", Task::Walking) };
                     let iteration = params.as_ref().and_then(|p| p.get("iteration")).and_then(|v| v.as_i64());
-                    inp.sections.push(SectionsTable { stage: w.stage.clone(), task, iteration, k: ints(&df, "k", path)?, value: data::column_f64(&df, col, path)? });
+                    inp.sections.push(SectionsTable {
+                        stage: w.stage.clone(),
+                        task,
+                        iteration,
+                        k: ints(&df, "k", path)?,
+                        value: data::column_f64(&df, col, path)?,
+                    });
                 } else if has(&df, "episode") && has(&df, "return") {
-                    inp.curves.push(Curve { stage: w.stage.clone(), task, episode: ints(&df, "episode", path)?, ret: data::column_f64(&df, "return", path)? });
+                    inp.curves.push(Curve {
+                        stage: w.stage.clone(),
+                        task,
+                        episode: ints(&df, "episode", path)?,
+                        ret: data::column_f64(&df, "return", path)?,
+                    });
                 } else if has(&df, "mean") && has(&df, "std") {
-                    let axes: Vec<String> = data::numeric_columns(&df).into_iter().filter(|c| c != "mean" && c != "std").collect();
+                    let axes: Vec<String> =
+                        data::numeric_columns(&df).into_iter().filter(|c| c != "mean" && c != "std").collect();
                     if axes.len() != 2 {
                         return Err(unknown("a gpr_grid table: two grid columns, `mean` and `std`"));
                     }
-                    let target = params.as_ref().and_then(|p| p.get("target")).and_then(|v| v.as_str()).map(str::to_string);
+                    let target =
+                        params.as_ref().and_then(|p| p.get("target")).and_then(|v| v.as_str()).map(str::to_string);
                     inp.grids.push(GridTable {
                         stage: w.stage.clone(),
                         task,
@@ -197,7 +233,12 @@ pub fn load(wired: &[Wired], params_of: &dyn Fn(&str) -> Option<serde_json::Valu
                     return Err(unknown("a policy_eval `sections` table (k, roll_deg or speed_m_s), a gpr_grid table (mean, std) or an rl_train curve (episode, return)"));
                 }
             }
-            other => return Err(ReportError::Input { path: path.clone(), message: format!("unknown report input `{other}`") }),
+            other => {
+                return Err(ReportError::Input {
+                    path: path.clone(),
+                    message: format!("unknown report input `{other}`"),
+                })
+            }
         }
     }
     Ok(inp)
@@ -229,7 +270,11 @@ mod tests {
     fn tables_are_told_apart_by_input_and_columns() {
         let dir = tempfile::tempdir().unwrap();
         let d = dir.path();
-        let w = |input: &str, file: &str, stage: &str| Wired { input: input.into(), path: d.join(file), stage: stage.into() };
+        let w = |input: &str, file: &str, stage: &str| Wired {
+            input: input.into(),
+            path: d.join(file),
+            stage: stage.into(),
+        };
         let stairs = Table::new()
             .i64("meta_row", "", vec![0, 1])
             .f64("stair_distance_m", "m", vec![0.1, 0.2])
@@ -244,12 +289,31 @@ mod tests {
             .f64("latent_mean", "1", vec![0.3, -0.2])
             .f64("latent_variance", "1", vec![1.0, 1.0])
             .f64("probability", "1", vec![0.6, 0.4]);
-        data::write_parquet(&d.join("p.parquet"), &preds, &meta(serde_json::json!({"label": "success_walk", "method": "ep"}))).unwrap();
-        let sec = Table::new().i64("seed", "", vec![0, 0]).i64("k", "", vec![1, 2]).f64("roll_deg", "deg", vec![0.5, 0.4]);
-        data::write_parquet(&d.join("sec.parquet"), &sec, &meta(serde_json::json!({"task": "stepping", "iteration": 2}))).unwrap();
-        let grid = Table::new().f64("roll_rad", "", vec![0.0, 1.0]).f64("u_rad", "", vec![0.0, 0.0]).f64("mean", "", vec![0.1, 0.2]).f64("std", "", vec![0.0, 0.0]);
-        data::write_parquet(&d.join("grid.parquet"), &grid, &meta(serde_json::json!({"target": "next_roll_rad"}))).unwrap();
-        let curve = Table::new().i64("episode", "", vec![0, 1]).f64("return", "1", vec![-1.0, 0.0]).bool("terminated", vec![false, true]);
+        data::write_parquet(
+            &d.join("p.parquet"),
+            &preds,
+            &meta(serde_json::json!({"label": "success_walk", "method": "ep"})),
+        )
+        .unwrap();
+        let sec =
+            Table::new().i64("seed", "", vec![0, 0]).i64("k", "", vec![1, 2]).f64("roll_deg", "deg", vec![0.5, 0.4]);
+        data::write_parquet(
+            &d.join("sec.parquet"),
+            &sec,
+            &meta(serde_json::json!({"task": "stepping", "iteration": 2})),
+        )
+        .unwrap();
+        let grid = Table::new()
+            .f64("roll_rad", "", vec![0.0, 1.0])
+            .f64("u_rad", "", vec![0.0, 0.0])
+            .f64("mean", "", vec![0.1, 0.2])
+            .f64("std", "", vec![0.0, 0.0]);
+        data::write_parquet(&d.join("grid.parquet"), &grid, &meta(serde_json::json!({"target": "next_roll_rad"})))
+            .unwrap();
+        let curve = Table::new()
+            .i64("episode", "", vec![0, 1])
+            .f64("return", "1", vec![-1.0, 0.0])
+            .bool("terminated", vec![false, true]);
         data::write_parquet(&d.join("curve.parquet"), &curve, &meta(serde_json::json!({}))).unwrap();
         std::fs::write(d.join("m.json"), r#"{"train_accuracy": 0.9, "lml": -3}"#).unwrap();
         let wired = vec![
@@ -267,19 +331,29 @@ mod tests {
         assert_eq!(inp.predictions[0].split, ["test", "test"]);
         assert_eq!(inp.test_data[0].height, [0.0, 0.02]);
         assert_eq!((inp.sections[0].task, inp.sections[0].iteration), (Task::Stepping, Some(2)));
-        assert_eq!((inp.grids[0].x_name.as_str(), inp.grids[0].y_name.as_str(), inp.grids[0].target.as_deref()), ("roll_rad", "u_rad", Some("next_roll_rad")));
+        assert_eq!(
+            (inp.grids[0].x_name.as_str(), inp.grids[0].y_name.as_str(), inp.grids[0].target.as_deref()),
+            ("roll_rad", "u_rad", Some("next_roll_rad"))
+        );
         assert_eq!((inp.curves[0].task, inp.curves[0].ret.clone()), (Task::Walking, vec![-1.0, 0.0]));
         assert_eq!(inp.metrics[0].metrics["lml"], -3.0);
 
         // a table that fits no schema names the input, the stage and its columns
         let e = load(&[w("walking", "stairs.parquet", "oops")], &|_| None).unwrap_err().to_string();
-        assert!(e.contains("input `walking` from stage `oops`: expected a policy_eval") && e.contains("columns meta_row, stair_distance_m"), "{e}");
+        assert!(
+            e.contains("input `walking` from stage `oops`: expected a policy_eval")
+                && e.contains("columns meta_row, stair_distance_m"),
+            "{e}"
+        );
         // predictions whose classifier cannot be identified
         data::write_parquet(&d.join("p2.parquet"), &preds, &meta(serde_json::json!({}))).unwrap();
         let e = load(&[w("predictions", "p2.parquet", "gpc")], &|_| None).unwrap_err().to_string();
         assert!(e.contains("cannot tell the label and method of classifier stage `gpc`"), "{e}");
         // …unless the engine's state knows its params
-        let inp = load(&[w("predictions", "p2.parquet", "gpc")], &|_| Some(serde_json::json!({"label": "success_high_step", "method": "laplace"}))).unwrap();
+        let inp = load(&[w("predictions", "p2.parquet", "gpc")], &|_| {
+            Some(serde_json::json!({"label": "success_high_step", "method": "laplace"}))
+        })
+        .unwrap();
         assert_eq!(inp.predictions[0].label, "success_high_step");
     }
 }

@@ -84,7 +84,11 @@ pub fn fixed(x: Option<f64>, d: usize) -> String {
         Some(v) if v.is_finite() => {
             let s = format!("{v:.d$}");
             // "-0.000" reads as a sign error; show zero plainly.
-            if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') { s[1..].to_string() } else { s }
+            if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') {
+                s[1..].to_string()
+            } else {
+                s
+            }
         }
         _ => "—".to_string(),
     }
@@ -106,7 +110,9 @@ pub fn count(x: Option<f64>) -> String {
 /// `mean ± std` with `d` decimals; just the mean when the spread is missing.
 pub fn pm(mean: Option<f64>, std: Option<f64>, d: usize) -> String {
     match std {
-        Some(s) if s.is_finite() && mean.is_some_and(|m| m.is_finite()) => format!("{} ± {}", fixed(mean, d), fixed(Some(s), d)),
+        Some(s) if s.is_finite() && mean.is_some_and(|m| m.is_finite()) => {
+            format!("{} ± {}", fixed(mean, d), fixed(Some(s), d))
+        }
         _ => fixed(mean, d),
     }
 }

@@ -88,12 +88,20 @@ fn err(figure: &str) -> impl Fn(&dyn std::fmt::Display) -> ReportError + '_ {
 pub fn tick(v: f64) -> String {
     let s = format!("{v:.4}");
     let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s };
-    if s == "-0" { "0".into() } else { s }
+    if s == "-0" {
+        "0".into()
+    } else {
+        s
+    }
 }
 
 /// A tick label on an integer axis (iterations, sections): blank between integers.
 pub fn int_tick(v: f64) -> String {
-    if (v - v.round()).abs() < 1e-9 { tick(v.round()) } else { String::new() }
+    if (v - v.round()).abs() < 1e-9 {
+        tick(v.round())
+    } else {
+        String::new()
+    }
 }
 
 const LABEL_FONT: (&str, u32) = ("sans-serif", 13);
@@ -159,7 +167,9 @@ pub fn xy_svg(p: &XyPlot) -> Result<String, ReportError> {
             if let Some(band) = &s.band {
                 let mut poly: Vec<(f64, f64)> = band.iter().map(|b| (b.0, b.2)).collect();
                 poly.extend(band.iter().rev().map(|b| (b.0, b.1)));
-                chart.draw_series(std::iter::once(Polygon::new(poly, colour(s.colour).mix(0.18).filled()))).map_err(|x| e(&x))?;
+                chart
+                    .draw_series(std::iter::once(Polygon::new(poly, colour(s.colour).mix(0.18).filled())))
+                    .map_err(|x| e(&x))?;
             }
         }
         for (y, name) in &p.hlines {
@@ -174,10 +184,15 @@ pub fn xy_svg(p: &XyPlot) -> Result<String, ReportError> {
             let c = colour(s.colour);
             let pts = s.points.clone();
             let anno = match s.mark {
-                Mark::Line | Mark::LinePoints => chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map_err(|x| e(&x))?,
-                Mark::Points => chart.draw_series(pts.iter().map(|q| Circle::new(*q, 3, c.filled()))).map_err(|x| e(&x))?,
+                Mark::Line | Mark::LinePoints => {
+                    chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map_err(|x| e(&x))?
+                }
+                Mark::Points => {
+                    chart.draw_series(pts.iter().map(|q| Circle::new(*q, 3, c.filled()))).map_err(|x| e(&x))?
+                }
             };
-            anno.label(s.name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+            anno.label(s.name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
             if s.mark == Mark::LinePoints {
                 chart.draw_series(pts.iter().map(|q| Circle::new(*q, 3, c.filled()))).map_err(|x| e(&x))?;
             }
@@ -217,7 +232,8 @@ pub struct Heatmap {
 
 /// A perceptually ordered map from [0, 1] to colour (viridis anchors, linearly interpolated).
 pub fn colormap(t: f64) -> RGBColor {
-    const A: [(f64, f64, f64); 5] = [(68.0, 1.0, 84.0), (59.0, 82.0, 139.0), (33.0, 145.0, 140.0), (94.0, 201.0, 98.0), (253.0, 231.0, 37.0)];
+    const A: [(f64, f64, f64); 5] =
+        [(68.0, 1.0, 84.0), (59.0, 82.0, 139.0), (33.0, 145.0, 140.0), (94.0, 201.0, 98.0), (253.0, 231.0, 37.0)];
     let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
     let s = t * (A.len() - 1) as f64;
     let i = (s.floor() as usize).min(A.len() - 2);
@@ -230,7 +246,10 @@ pub fn colormap(t: f64) -> RGBColor {
 pub fn heatmap_svg(h: &Heatmap) -> Result<String, ReportError> {
     let e = err(&h.title);
     if h.x_edges.len() < 2 || h.y_edges.len() < 2 {
-        return Err(ReportError::Plot { figure: h.title.clone(), message: "a heatmap needs at least one cell per axis".into() });
+        return Err(ReportError::Plot {
+            figure: h.title.clone(),
+            message: "a heatmap needs at least one cell per axis".into(),
+        });
     }
     let (xr, yr) = ((h.x_edges[0], h.x_edges[h.x_edges.len() - 1]), (h.y_edges[0], h.y_edges[h.y_edges.len() - 1]));
     let (z0, z1) = h.z_range;
@@ -277,7 +296,8 @@ pub fn heatmap_svg(h: &Heatmap) -> Result<String, ReportError> {
                 .draw_series(segs.iter().map(|(a, b)| PathElement::new(vec![*a, *b], col.stroke_width(w))))
                 .map_err(|x| e(&x))?;
             if !name.is_empty() {
-                anno.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(w)));
+                anno.label(name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(w)));
             }
         }
         if h.contours.iter().any(|c| !c.0.is_empty()) {
@@ -351,7 +371,11 @@ pub fn bar_svg(b: &BarChart) -> Result<String, ReportError> {
     let cats = b.categories.clone();
     let fmt = move |x: &f64| {
         let i = x.round();
-        if (x - i).abs() < 1e-6 && i >= 0.0 { cats.get(i as usize).cloned().unwrap_or_default() } else { String::new() }
+        if (x - i).abs() < 1e-6 && i >= 0.0 {
+            cats.get(i as usize).cloned().unwrap_or_default()
+        } else {
+            String::new()
+        }
     };
     let mut buf = String::new();
     {
@@ -457,7 +481,16 @@ pub(crate) mod tests {
 
     /// Point counts of the `<polyline>` elements of an SVG.
     pub(crate) fn polyline_lengths(s: &str) -> Vec<usize> {
-        s.split("<polyline").skip(1).map(|t| t.split("points=\"").nth(1).and_then(|p| p.split('"').next()).map(|p| p.split_whitespace().count()).unwrap_or(0)).collect()
+        s.split("<polyline")
+            .skip(1)
+            .map(|t| {
+                t.split("points=\"")
+                    .nth(1)
+                    .and_then(|p| p.split('"').next())
+                    .map(|p| p.split_whitespace().count())
+                    .unwrap_or(0)
+            })
+            .collect()
     }
 
     #[test]
@@ -541,7 +574,10 @@ pub(crate) mod tests {
 
     #[test]
     fn tick_labels() {
-        assert_eq!((tick(0.0), tick(-0.00001), tick(0.05), tick(-0.1), tick(12.0)), ("0".into(), "0".into(), "0.05".into(), "-0.1".into(), "12".into()));
+        assert_eq!(
+            (tick(0.0), tick(-0.00001), tick(0.05), tick(-0.1), tick(12.0)),
+            ("0".into(), "0".into(), "0.05".into(), "-0.1".into(), "12".into())
+        );
         assert_eq!((int_tick(2.0), int_tick(2.5)), ("2".into(), String::new()));
     }
 

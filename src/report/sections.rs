@@ -206,7 +206,10 @@ pub const POLICIES: [&str; 6] = ["walk", "slow_walk", "high_step", "ep", "laplac
 
 /// True for metrics that measure time on the wall clock (shown only in the run facts).
 pub fn is_timing(metric: &str) -> bool {
-    metric.contains("wall") || metric == "fit_seconds" || metric.ends_with("_fit_seconds") || metric == "elapsed_seconds"
+    metric.contains("wall")
+        || metric == "fit_seconds"
+        || metric.ends_with("_fit_seconds")
+        || metric == "elapsed_seconds"
 }
 
 /// `success_slow_walk` → `slow_walk`; other labels unchanged.
@@ -321,7 +324,14 @@ impl<'a> Builder<'a> {
 
 /// Builds every section whose inputs are present.
 pub fn build(inputs: &Inputs, opts: &Options) -> Result<Report, ReportError> {
-    let mut b = Builder { inputs, opts, md: String::new(), figures: BTreeMap::new(), captions: BTreeMap::new(), toc: Vec::new() };
+    let mut b = Builder {
+        inputs,
+        opts,
+        md: String::new(),
+        figures: BTreeMap::new(),
+        captions: BTreeMap::new(),
+        toc: Vec::new(),
+    };
     classifiers(&mut b);
     stair_dataset(&mut b)?;
     calibration(&mut b)?;
@@ -351,7 +361,15 @@ pub fn anchor(title: &str) -> String {
     title
         .to_lowercase()
         .chars()
-        .filter_map(|c| if c == ' ' { Some('-') } else if c.is_alphanumeric() || c == '-' || c == '_' { Some(c) } else { None })
+        .filter_map(|c| {
+            if c == ' ' {
+                Some('-')
+            } else if c.is_alphanumeric() || c == '-' || c == '_' {
+                Some(c)
+            } else {
+                None
+            }
+        })
         .collect()
 }
 
@@ -377,18 +395,27 @@ fn classifiers(b: &mut Builder) {
     if train.is_empty() && cv.is_empty() {
         return;
     }
-    let mut labels: Vec<String> = train.keys().chain(cv.keys()).map(|k| k.0.clone()).collect::<BTreeSet<_>>().into_iter().collect();
+    let mut labels: Vec<String> =
+        train.keys().chain(cv.keys()).map(|k| k.0.clone()).collect::<BTreeSet<_>>().into_iter().collect();
     labels.sort_by_key(|l| controller_rank(controller_of(l)));
     b.section("Classifiers (seed 001 Table 1)");
     b.para(
         "Accuracy of the GP classifiers per controller: *this run* beside the numbers seed 001 publishes \
          (Table 1). Train accuracy is on the training rows, test accuracy on the held-out rows.",
     );
-    let mut t1 = MdTable::new(&["controller", "source", "EP train", "EP test", "Laplace train", "Laplace test"]).labels(2);
+    let mut t1 =
+        MdTable::new(&["controller", "source", "EP train", "EP test", "Laplace train", "Laplace test"]).labels(2);
     for l in &labels {
         let c = controller_of(l);
         if let Some(s) = SEED_TABLE1.iter().find(|s| s.0 == c) {
-            t1.push(vec![display(c), "seed 001".into(), acc(Some(s.1)), acc(Some(s.2)), acc(Some(s.3)), acc(Some(s.4))]);
+            t1.push(vec![
+                display(c),
+                "seed 001".into(),
+                acc(Some(s.1)),
+                acc(Some(s.2)),
+                acc(Some(s.3)),
+                acc(Some(s.4)),
+            ]);
         }
         let g = |m: &str, k: &str| get(train.get(&(l.clone(), m.to_string())).copied(), k);
         t1.push(vec![
@@ -455,7 +482,11 @@ fn test_points(inputs: &Inputs, i: usize) -> Option<&StairPoints> {
 fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
     let inputs = b.inputs;
     for (si, st) in inputs.stairs.iter().enumerate() {
-        let title = if inputs.stairs.len() > 1 { format!("Stair dataset `{}`", st.points.stage) } else { "Stair dataset".to_string() };
+        let title = if inputs.stairs.len() > 1 {
+            format!("Stair dataset `{}`", st.points.stage)
+        } else {
+            "Stair dataset".to_string()
+        };
         b.section(&title);
         let pts = &st.points;
         let ax = Axis::from_values(&pts.distance, b.opts.max_distinct, b.opts.grid_bins);
@@ -473,7 +504,12 @@ fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
         let mut t = MdTable::new(&["controller", "label column", "successes", "success rate"]).labels(2);
         for (label, v) in &st.labels {
             let n = v.iter().filter(|&&x| x).count();
-            t.push(vec![display(controller_of(label)), format!("`{label}`"), n.to_string(), percent(Some(n as f64 / v.len().max(1) as f64))]);
+            t.push(vec![
+                display(controller_of(label)),
+                format!("`{label}`"),
+                n.to_string(),
+                percent(Some(n as f64 / v.len().max(1) as f64)),
+            ]);
         }
         b.table(&t);
         b.para(
@@ -487,8 +523,10 @@ fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
         for (label, v) in &st.labels {
             let c = controller_of(label);
             let z = stats::grid_fraction(&pts.distance, &pts.height, v, &ax, &ay);
-            let mut contours = vec![("data: 50 % success".to_string(), level_segments(&xc, &yc, &z, 0.5), usize::MAX, 3)];
-            let mut preds: Vec<(usize, &Predictions)> = inputs.predictions.iter().enumerate().filter(|(_, p)| p.label == *label).collect();
+            let mut contours =
+                vec![("data: 50 % success".to_string(), level_segments(&xc, &yc, &z, 0.5), usize::MAX, 3)];
+            let mut preds: Vec<(usize, &Predictions)> =
+                inputs.predictions.iter().enumerate().filter(|(_, p)| p.label == *label).collect();
             preds.sort_by_key(|(_, p)| method_rank(&p.method));
             for (pi, p) in preds {
                 let Some(tp) = test_points(inputs, pi) else { continue };
@@ -517,7 +555,12 @@ fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
                 let zp = stats::grid_fraction(&dx, &hy, &pos, &tx, &ty);
                 // EP wide, Laplace narrow on top: where the two boundaries coincide both show
                 let (colour, width) = if p.method == "ep" { (1, 6) } else { (3, 2) };
-                contours.push((format!("{} p = 0.5", method_display(&p.method)), level_segments(&tx.centres(), &ty.centres(), &zp, 0.5), colour, width));
+                contours.push((
+                    format!("{} p = 0.5", method_display(&p.method)),
+                    level_segments(&tx.centres(), &ty.centres(), &zp, 0.5),
+                    colour,
+                    width,
+                ));
             }
             let h = Heatmap {
                 title: format!("{}: success over stair distance and height", display(c)),
@@ -531,7 +574,11 @@ fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
                 contours,
             };
             let file = if inputs.stairs.len() > 1 { format!("stairs{si}_{c}.svg") } else { format!("stairs_{c}.svg") };
-            b.figure(&file, &format!("success of {} over stair distance and height", display(c)), plot::heatmap_svg(&h)?);
+            b.figure(
+                &file,
+                &format!("success of {} over stair distance and height", display(c)),
+                plot::heatmap_svg(&h)?,
+            );
         }
     }
     Ok(())
@@ -565,7 +612,8 @@ fn calibration(b: &mut Builder) -> Result<(), ReportError> {
          ECE = Σ (bin rows / rows) · |frequency − mean prediction|.",
         b.opts.calibration_bins
     ));
-    let mut t = MdTable::new(&["controller", "method", "test rows", "mean prediction", "observed rate", "ECE"]).labels(2);
+    let mut t =
+        MdTable::new(&["controller", "method", "test rows", "mean prediction", "observed rate", "ECE"]).labels(2);
     let mut figs = Vec::new();
     for ((_, c), mut ps) in by_label {
         ps.sort_by_key(|p| method_rank(&p.method));
@@ -589,7 +637,12 @@ fn calibration(b: &mut Builder) -> Result<(), ReportError> {
                 acc(Some(stats::ece(&bins))),
             ]);
             let colour = if p.method == "ep" { 1 } else { 3 };
-            series.push(Series::new(&method_display(&p.method), bins.iter().map(|b| (b.mean_p, b.freq)).collect(), Mark::LinePoints, colour));
+            series.push(Series::new(
+                &method_display(&p.method),
+                bins.iter().map(|b| (b.mean_p, b.freq)).collect(),
+                Mark::LinePoints,
+                colour,
+            ));
         }
         series.insert(0, Series::new("perfect calibration", vec![(0.0, 0.0), (1.0, 1.0)], Mark::Line, 6));
         let plot = XyPlot {
@@ -602,7 +655,11 @@ fn calibration(b: &mut Builder) -> Result<(), ReportError> {
             y_range: Some((0.0, 1.0)),
             integer_x: false,
         };
-        figs.push((format!("calibration_{c}.svg"), format!("reliability of the {} classifiers", display(&c)), plot::xy_svg(&plot)?));
+        figs.push((
+            format!("calibration_{c}.svg"),
+            format!("reliability of the {} classifiers", display(&c)),
+            plot::xy_svg(&plot)?,
+        ));
     }
     b.table(&t);
     for (f, cap, svg) in figs {
@@ -638,7 +695,13 @@ fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     for m in b.metrics_of(MetricsKind::Supervisor) {
         for (k, v) in &m.metrics {
             if let Some(p) = k.strip_prefix("completion_rate_") {
-                let r = rows.entry(policy_rank(p)).or_insert(PolicyRow { policy: p.into(), courses: None, completion: None, stairs: None, falls: None });
+                let r = rows.entry(policy_rank(p)).or_insert(PolicyRow {
+                    policy: p.into(),
+                    courses: None,
+                    completion: None,
+                    stairs: None,
+                    falls: None,
+                });
                 r.completion = Some(*v);
                 r.stairs = m.metrics.get(&format!("mean_stairs_{p}")).copied();
                 r.falls = m.metrics.get(&format!("falls_{p}")).copied();
@@ -655,7 +718,13 @@ fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
             e.3 += c.fell[i] as usize;
         }
         for (k, (n, done, stairs, falls)) in by {
-            let r = rows.entry(k.clone()).or_insert(PolicyRow { policy: k.1.clone(), courses: None, completion: None, stairs: None, falls: None });
+            let r = rows.entry(k.clone()).or_insert(PolicyRow {
+                policy: k.1.clone(),
+                courses: None,
+                completion: None,
+                stairs: None,
+                falls: None,
+            });
             let n_f = n as f64;
             r.courses = Some(n_f);
             // the stage's own metrics take precedence; the table fills what they lack
@@ -676,7 +745,13 @@ fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     let rows: Vec<PolicyRow> = rows.into_values().collect();
     let mut t = MdTable::new(&["policy", "courses", "completion rate", "mean stairs climbed", "falls"]);
     for r in &rows {
-        t.push(vec![policy_display(&r.policy), count(r.courses), fixed(r.completion, 3), fixed(r.stairs, 2), count(r.falls)]);
+        t.push(vec![
+            policy_display(&r.policy),
+            count(r.courses),
+            fixed(r.completion, 3),
+            fixed(r.stairs, 2),
+            count(r.falls),
+        ]);
     }
     b.table(&t);
     let cats: Vec<String> = rows.iter().map(|r| policy_display(&r.policy)).collect();
@@ -710,7 +785,8 @@ fn learning_points(b: &Builder<'_>, task: Task) -> Vec<(i64, f64, f64, f64, usiz
     }
     by.into_iter()
         .map(|(it, ms)| {
-            let means: Vec<f64> = ms.iter().map(|m| m.metrics.get(task.metric()).copied().unwrap_or(f64::NAN)).collect();
+            let means: Vec<f64> =
+                ms.iter().map(|m| m.metrics.get(task.metric()).copied().unwrap_or(f64::NAN)).collect();
             let falls: f64 = ms.iter().map(|m| m.metrics.get("falls").copied().unwrap_or(f64::NAN)).sum();
             let (mean, spread) = if ms.len() == 1 {
                 (means[0], ms[0].metrics.get(&format!("{}_std", task.metric())).copied().unwrap_or(f64::NAN))
@@ -762,7 +838,11 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
             z_range: (lo, hi),
             contours,
         };
-        let file = if grids.len() > 1 { format!("{}_gp_surface_{gi}.svg", task.name()) } else { format!("{}_gp_surface.svg", task.name()) };
+        let file = if grids.len() > 1 {
+            format!("{}_gp_surface_{gi}.svg", task.name())
+        } else {
+            format!("{}_gp_surface.svg", task.name())
+        };
         b.para(&format!(
             "GP predictive mean of `{target}` over (`{}`, `{}`), the other inputs at their data mean (stage `{}`; \
              seed 000 Fig. 12); white lines: {} equally spaced levels between {} and {}.",
@@ -778,7 +858,8 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
     if !sections.is_empty() {
         sections.sort_by_key(|s| (s.iteration.unwrap_or(i64::MAX), s.stage.clone()));
         // before = the lowest iteration, after = the highest (both, when there are several tables)
-        let chosen: Vec<&SectionsTable> = if sections.len() > 2 { vec![sections[0], sections[sections.len() - 1]] } else { sections.clone() };
+        let chosen: Vec<&SectionsTable> =
+            if sections.len() > 2 { vec![sections[0], sections[sections.len() - 1]] } else { sections.clone() };
         let series: Vec<Series> = chosen
             .iter()
             .enumerate()
@@ -820,8 +901,13 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
             title: format!("{}: learning curve", task.name()),
             x_label: "learning iteration".into(),
             y_label: task.metric_label().into(),
-            series: vec![Series::new("this run (mean ± std over seeds)", points.iter().map(|p| (p.0 as f64, p.1)).collect(), Mark::LinePoints, 0)
-                .with_band(points.iter().map(|p| (p.0 as f64, p.1 - p.2, p.1 + p.2)).collect())],
+            series: vec![Series::new(
+                "this run (mean ± std over seeds)",
+                points.iter().map(|p| (p.0 as f64, p.1)).collect(),
+                Mark::LinePoints,
+                0,
+            )
+            .with_band(points.iter().map(|p| (p.0 as f64, p.1 - p.2, p.1 + p.2)).collect())],
             hlines: vec![(task.seed_result(), seed_label.into())],
             x_range: None,
             y_range: None,
@@ -849,11 +935,20 @@ fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
             title: format!("{}: return per training episode on the GP model", task.name()),
             x_label: "episode".into(),
             y_label: "return".into(),
-            series: vec![Series::new(&c.stage, c.episode.iter().zip(&c.ret).map(|(e, r)| (*e as f64, *r)).collect(), Mark::Line, ci)],
+            series: vec![Series::new(
+                &c.stage,
+                c.episode.iter().zip(&c.ret).map(|(e, r)| (*e as f64, *r)).collect(),
+                Mark::Line,
+                ci,
+            )],
             integer_x: true,
             ..Default::default()
         };
-        let file = if curves.len() > 1 { format!("{}_rl_curve_{ci}.svg", task.name()) } else { format!("{}_rl_curve.svg", task.name()) };
+        let file = if curves.len() > 1 {
+            format!("{}_rl_curve_{ci}.svg", task.name())
+        } else {
+            format!("{}_rl_curve.svg", task.name())
+        };
         let last: Vec<f64> = c.ret.iter().rev().take(50).copied().collect();
         b.para(&format!(
             "Actor-critic training on the GP model (`{}`): {} episodes; mean return of the last {} episodes {}.",
@@ -884,8 +979,12 @@ pub fn number(x: f64) -> String {
 
 fn other_metrics(b: &mut Builder) {
     let others = b.metrics_of(MetricsKind::Other);
-    let rows: Vec<(&str, &str, f64)> =
-        others.iter().flat_map(|m| m.metrics.iter().filter(|(k, _)| !is_timing(k)).map(move |(k, v)| (m.stage.as_str(), k.as_str(), *v))).collect();
+    let rows: Vec<(&str, &str, f64)> = others
+        .iter()
+        .flat_map(|m| {
+            m.metrics.iter().filter(|(k, _)| !is_timing(k)).map(move |(k, v)| (m.stage.as_str(), k.as_str(), *v))
+        })
+        .collect();
     if rows.is_empty() {
         return;
     }
@@ -903,7 +1002,11 @@ pub(crate) mod tests {
     use super::*;
 
     pub(crate) fn sm(stage: &str, kv: &[(&str, f64)]) -> StageMetrics {
-        StageMetrics { stage: stage.into(), metrics: kv.iter().map(|(k, v)| (k.to_string(), *v)).collect(), params: None }
+        StageMetrics {
+            stage: stage.into(),
+            metrics: kv.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+            params: None,
+        }
     }
 
     fn gpc(stage: &str, train: f64, test: f64) -> StageMetrics {
@@ -932,7 +1035,10 @@ pub(crate) mod tests {
     #[test]
     fn classifier_identity_from_params_or_name() {
         assert_eq!(classifier_of("gpc@success_walk,ep", None), Some(("success_walk".into(), "ep".into())));
-        assert_eq!(classifier_of("gpc@laplace,success_high_step", None), Some(("success_high_step".into(), "laplace".into())));
+        assert_eq!(
+            classifier_of("gpc@laplace,success_high_step", None),
+            Some(("success_high_step".into(), "laplace".into()))
+        );
         assert_eq!(classifier_of("gpc", None), None);
         let p = serde_json::json!({"label": "success_slow_walk", "method": "ep"});
         assert_eq!(classifier_of("whatever", Some(&p)), Some(("success_slow_walk".into(), "ep".into())));
@@ -962,7 +1068,13 @@ pub(crate) mod tests {
         let wi = l.iter().position(|x| x.starts_with("| walk | this run")).unwrap();
         let hi = l.iter().position(|x| x.starts_with("| high step | this run")).unwrap();
         assert!(wi < hi);
-        assert!(l.contains(&"| walk | EP | 1000 | 7000 | -123.46 | 0.612 | 0.0712 | 1.235 | 4.568 | 17 | 0.9432 ± 0.0123 |"), "{}", r.markdown);
+        assert!(
+            l.contains(
+                &"| walk | EP | 1000 | 7000 | -123.46 | 0.612 | 0.0712 | 1.235 | 4.568 | 17 | 0.9432 ± 0.0123 |"
+            ),
+            "{}",
+            r.markdown
+        );
         assert!(l.contains(&"| walk | Laplace | 1000 | 7000 | -123.46 | 0.612 | 0.0712 | 1.235 | 4.568 | 17 | — |"));
         // fit time is a timing: not in the deterministic sections
         assert!(!r.markdown.contains("3.21"));
@@ -981,7 +1093,14 @@ pub(crate) mod tests {
         let r = build(&Inputs { metrics: vec![m], ..Default::default() }, &Options::default()).unwrap();
         let l = lines_of(&r.markdown);
         let i = l.iter().position(|x| x.starts_with("| policy |")).unwrap();
-        assert_eq!(&l[i + 2..i + 5], &["| walk | — | 0.500 | 2.50 | 2 |", "| supervisor (EP) | — | 0.750 | 3.50 | 1 |", "| oracle | — | 0.250 | 1.50 | 3 |"]);
+        assert_eq!(
+            &l[i + 2..i + 5],
+            &[
+                "| walk | — | 0.500 | 2.50 | 2 |",
+                "| supervisor (EP) | — | 0.750 | 3.50 | 1 |",
+                "| oracle | — | 0.250 | 1.50 | 3 |"
+            ]
+        );
         assert_eq!(r.figures.keys().collect::<Vec<_>>(), ["supervisor_completion.svg", "supervisor_stairs.svg"]);
     }
 
@@ -1001,7 +1120,16 @@ pub(crate) mod tests {
     }
 
     fn policy(stage: &str, task: Task, it: f64, mean: f64, std: f64, falls: f64) -> StageMetrics {
-        sm(stage, &[(task.metric(), mean), (&format!("{}_std", task.metric()), std), ("falls", falls), ("iteration", it), ("missed_sways", 0.0)])
+        sm(
+            stage,
+            &[
+                (task.metric(), mean),
+                (&format!("{}_std", task.metric()), std),
+                ("falls", falls),
+                ("iteration", it),
+                ("missed_sways", 0.0),
+            ],
+        )
     }
 
     #[test]
@@ -1020,7 +1148,10 @@ pub(crate) mod tests {
         assert!(l.contains(&"| 0 | 1 | 1.234 ± 0.500 | 2 |  |"), "{}", r.markdown);
         assert!(l.contains(&"| 1 | 1 | 0.153 ± 0.021 | 0 | 0.12° |"));
         assert!(l.contains(&"| 1 | 1 | 0.138 ± 0.004 | 0 | 0.14 m/s |"));
-        assert!(r.figures.contains_key("stepping_learning_curve.svg") && r.figures.contains_key("walking_learning_curve.svg"));
+        assert!(
+            r.figures.contains_key("stepping_learning_curve.svg")
+                && r.figures.contains_key("walking_learning_curve.svg")
+        );
         let svg = &r.figures["stepping_learning_curve.svg"];
         crate::report::plot::tests::check_xml(svg).unwrap();
         // the curve: one polyline through the two iterations, and 2 markers
@@ -1029,7 +1160,10 @@ pub(crate) mod tests {
 
     #[test]
     fn other_metrics_skip_timings_and_format_numbers() {
-        let inputs = Inputs { metrics: vec![sm("synth", &[("rows", 200.0), ("x_mean", 0.0123456), ("wall_seconds", 9.87)])], ..Default::default() };
+        let inputs = Inputs {
+            metrics: vec![sm("synth", &[("rows", 200.0), ("x_mean", 0.0123456), ("wall_seconds", 9.87)])],
+            ..Default::default()
+        };
         let r = build(&inputs, &Options::default()).unwrap();
         let l = lines_of(&r.markdown);
         assert!(l.contains(&"| `synth` | `rows` | 200 |"));
@@ -1066,7 +1200,10 @@ pub(crate) mod tests {
             probability: h.iter().map(|&hh| if hh < 0.01 { 0.9 } else { 0.2 }).collect(),
         };
         Inputs {
-            stairs: vec![Stairs { points: points.clone(), labels: vec![("success_walk".into(), walk.clone()), ("success_high_step".into(), high)] }],
+            stairs: vec![Stairs {
+                points: points.clone(),
+                labels: vec![("success_walk".into(), walk.clone()), ("success_high_step".into(), high)],
+            }],
             predictions: vec![preds("ep"), preds("laplace")],
             test_data: vec![points],
             ..Default::default()
@@ -1091,7 +1228,8 @@ pub(crate) mod tests {
         for name in ["data: 50 % success", "EP p = 0.5", "Laplace p = 0.5"] {
             assert!(svg.contains(name), "{name}");
         }
-        let width = |w: &str| svg.split("<polyline").skip(1).filter(|t| t.contains(&format!("stroke-width=\"{w}\""))).count();
+        let width =
+            |w: &str| svg.split("<polyline").skip(1).filter(|t| t.contains(&format!("stroke-width=\"{w}\""))).count();
         assert_eq!((width("3"), width("6"), width("2")), (3 + 1, 3 + 1, 3 + 1));
         // walk's figure: 12 cells; high step has no classifier: one contour only
         assert!(!r.figures["stairs_high_step.svg"].contains("EP p = 0.5"));
@@ -1109,13 +1247,39 @@ pub(crate) mod tests {
     fn same_inputs_same_bytes() {
         let mut inp = stair_inputs();
         inp.metrics.push(gpc("gpc@success_walk,ep", 0.9, 0.8));
-        inp.sections.push(SectionsTable { stage: "e0".into(), task: Task::Stepping, iteration: Some(0), k: vec![1, 2, 1, 2], value: vec![1.0, 2.0, 1.5, 2.5] });
-        inp.sections.push(SectionsTable { stage: "e1".into(), task: Task::Stepping, iteration: Some(1), k: vec![1, 2, 1, 2], value: vec![0.1, 0.2, 0.15, 0.25] });
+        inp.sections.push(SectionsTable {
+            stage: "e0".into(),
+            task: Task::Stepping,
+            iteration: Some(0),
+            k: vec![1, 2, 1, 2],
+            value: vec![1.0, 2.0, 1.5, 2.5],
+        });
+        inp.sections.push(SectionsTable {
+            stage: "e1".into(),
+            task: Task::Stepping,
+            iteration: Some(1),
+            k: vec![1, 2, 1, 2],
+            value: vec![0.1, 0.2, 0.15, 0.25],
+        });
         let xs: Vec<f64> = (0..25).map(|i| (i / 5) as f64 * 0.01).collect();
         let ys: Vec<f64> = (0..25).map(|i| (i % 5) as f64 * 0.02).collect();
         let mean = xs.iter().zip(&ys).map(|(x, y)| 0.8 * x + y).collect();
-        inp.grids.push(GridTable { stage: "grid".into(), task: Task::Stepping, x_name: "roll_rad".into(), y_name: "u_rad".into(), target: Some("next_roll_rad".into()), x: xs, y: ys, mean });
-        inp.curves.push(Curve { stage: "rl".into(), task: Task::Walking, episode: (0..10).collect(), ret: (0..10).map(|i| i as f64).collect() });
+        inp.grids.push(GridTable {
+            stage: "grid".into(),
+            task: Task::Stepping,
+            x_name: "roll_rad".into(),
+            y_name: "u_rad".into(),
+            target: Some("next_roll_rad".into()),
+            x: xs,
+            y: ys,
+            mean,
+        });
+        inp.curves.push(Curve {
+            stage: "rl".into(),
+            task: Task::Walking,
+            episode: (0..10).collect(),
+            ret: (0..10).map(|i| i as f64).collect(),
+        });
         let a = build(&inp, &Options::default()).unwrap();
         let b = build(&inp, &Options::default()).unwrap();
         assert_eq!(a, b);
@@ -1124,8 +1288,18 @@ pub(crate) mod tests {
         }
         // per-step: two series of 2 steps, 2 bands
         assert_eq!(a.figures["stepping_per_step.svg"].matches("<polygon").count(), 2);
-        assert_eq!(crate::report::plot::tests::polyline_lengths(&a.figures["walking_rl_curve.svg"]).iter().filter(|&&n| n == 10).count(), 1);
+        assert_eq!(
+            crate::report::plot::tests::polyline_lengths(&a.figures["walking_rl_curve.svg"])
+                .iter()
+                .filter(|&&n| n == 10)
+                .count(),
+            1
+        );
         // GitHub anchors drop punctuation (the en dash too)
-        assert!(a.markdown.contains("- [Stepping (seed 000 Figs. 12–13)](#stepping-seed-000-figs-1213)\n"), "{}", a.markdown);
+        assert!(
+            a.markdown.contains("- [Stepping (seed 000 Figs. 12–13)](#stepping-seed-000-figs-1213)\n"),
+            "{}",
+            a.markdown
+        );
     }
 }

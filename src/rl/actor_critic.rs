@@ -103,14 +103,27 @@ impl PolicyFile {
     pub fn validate(&self) -> Result<(), RlError> {
         let n = self.net.len();
         if self.net.dims() != self.state_names.len() || self.net.hi.len() != self.net.lo.len() {
-            return Err(RlError::Policy(format!("ngnet has {} dimensions, state_names {}", self.net.dims(), self.state_names.len())));
+            return Err(RlError::Policy(format!(
+                "ngnet has {} dimensions, state_names {}",
+                self.net.dims(),
+                self.state_names.len()
+            )));
         }
         if self.policy.w_mu.len() != n || self.policy.w_sigma.len() != n || self.critic.len() != n {
-            return Err(RlError::Policy(format!("weights have lengths {}/{}/{}, expected {n}", self.policy.w_mu.len(), self.policy.w_sigma.len(), self.critic.len())));
+            return Err(RlError::Policy(format!(
+                "weights have lengths {}/{}/{}, expected {n}",
+                self.policy.w_mu.len(),
+                self.policy.w_sigma.len(),
+                self.critic.len()
+            )));
         }
         let known = self.task.state_names();
         if let Some(bad) = self.state_names.iter().find(|s| !known.contains(s)) {
-            return Err(RlError::Policy(format!("state `{bad}` is not a {} state column ({})", self.task.name(), known.join(", "))));
+            return Err(RlError::Policy(format!(
+                "state `{bad}` is not a {} state column ({})",
+                self.task.name(),
+                known.join(", ")
+            )));
         }
         Ok(())
     }
@@ -142,7 +155,12 @@ pub fn td0_update(v: &mut [f64], b: &[f64], r: f64, b_next: Option<&[f64]>, gamm
 
 /// Trains on `env`; episodes start from rows of `starts` (policy-state order)
 /// drawn uniformly. Calls `tick` once per episode.
-pub fn train(env: &ModelEnv, starts: &[Vec<f64>], p: &AcParams, mut tick: impl FnMut(usize)) -> Result<(PolicyFile, Vec<EpisodeStat>), RlError> {
+pub fn train(
+    env: &ModelEnv,
+    starts: &[Vec<f64>],
+    p: &AcParams,
+    mut tick: impl FnMut(usize),
+) -> Result<(PolicyFile, Vec<EpisodeStat>), RlError> {
     if starts.is_empty() {
         return Err(RlError::Starts("no start states".into()));
     }
@@ -200,7 +218,14 @@ pub fn train(env: &ModelEnv, starts: &[Vec<f64>], p: &AcParams, mut tick: impl F
             }
             x = x_next;
         }
-        curve.push(EpisodeStat { episode: ep, ret, discounted: disc, sections: k, terminated, mean_abs_td: td_sum / k.max(1) as f64 });
+        curve.push(EpisodeStat {
+            episode: ep,
+            ret,
+            discounted: disc,
+            sections: k,
+            terminated,
+            mean_abs_td: td_sum / k.max(1) as f64,
+        });
         if ep >= avg_from {
             n_avg += 1;
             let w = 1.0 / n_avg as f64;

@@ -20,11 +20,8 @@ impl NgNet {
     /// A grid of `per_dim` centres per dimension over [lo, hi] (a degenerate
     /// dimension, hi ≤ lo, is widened by ±1e-3 so s stays finite).
     pub fn new(lo: Vec<f64>, hi: Vec<f64>, per_dim: usize) -> Self {
-        let (lo, hi): (Vec<f64>, Vec<f64>) = lo
-            .iter()
-            .zip(&hi)
-            .map(|(&l, &h)| if h > l { (l, h) } else { (l - 1e-3, l + 1e-3) })
-            .unzip();
+        let (lo, hi): (Vec<f64>, Vec<f64>) =
+            lo.iter().zip(&hi).map(|(&l, &h)| if h > l { (l, h) } else { (l - 1e-3, l + 1e-3) }).unzip();
         Self { lo, hi, per_dim: per_dim.max(1) }
     }
 
@@ -56,7 +53,11 @@ impl NgNet {
         for d in (0..self.dims()).rev() {
             let j = rest % self.per_dim;
             rest /= self.per_dim;
-            c[d] = if self.per_dim > 1 { self.lo[d] + j as f64 * self.spacing(d) } else { 0.5 * (self.lo[d] + self.hi[d]) };
+            c[d] = if self.per_dim > 1 {
+                self.lo[d] + j as f64 * self.spacing(d)
+            } else {
+                0.5 * (self.lo[d] + self.hi[d])
+            };
         }
         c
     }
@@ -76,7 +77,11 @@ impl NgNet {
                 let s = 1.0 / self.spacing(d);
                 (0..self.per_dim)
                     .map(|j| {
-                        let c = if self.per_dim > 1 { self.lo[d] + j as f64 * self.spacing(d) } else { 0.5 * (self.lo[d] + self.hi[d]) };
+                        let c = if self.per_dim > 1 {
+                            self.lo[d] + j as f64 * self.spacing(d)
+                        } else {
+                            0.5 * (self.lo[d] + self.hi[d])
+                        };
                         let z = s * (x[d] - c);
                         -z * z
                     })
@@ -119,7 +124,8 @@ mod tests {
         assert_eq!(net.len(), 125);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         for _ in 0..200 {
-            let x: Vec<f64> = (0..3).map(|d| net.lo[d] + (net.hi[d] - net.lo[d]) * (3.0 * rng.random::<f64>() - 1.0)).collect();
+            let x: Vec<f64> =
+                (0..3).map(|d| net.lo[d] + (net.hi[d] - net.lo[d]) * (3.0 * rng.random::<f64>() - 1.0)).collect();
             let b = net.basis(&x);
             assert!((b.iter().sum::<f64>() - 1.0).abs() < 1e-12);
             assert!(b.iter().all(|v| *v >= 0.0));

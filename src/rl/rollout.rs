@@ -94,7 +94,13 @@ pub struct EvalRun {
 
 /// Runs the deterministic policy (clamped mean; u = 0 without a policy) for
 /// `sections` sections from `seeds` perturbed starts.
-pub fn evaluate(task: Task, policy: Option<&PolicyFile>, seeds: usize, sections: usize, base_seed: u64) -> Vec<EvalRun> {
+pub fn evaluate(
+    task: Task,
+    policy: Option<&PolicyFile>,
+    seeds: usize,
+    sections: usize,
+    base_seed: u64,
+) -> Vec<EvalRun> {
     (0..seeds)
         .into_par_iter()
         .map(|s| {

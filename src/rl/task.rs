@@ -170,7 +170,15 @@ impl SimEnv for SteppingSim {
     }
     fn step(&mut self, u: f64) -> SimStep {
         let s = SteppingSim::step(self, u);
-        SimStep { next: s.next.to_vec(), reward: s.reward, fell: s.fell, missed: s.missed, u: s.u, progress: 0.0, speed: 0.0 }
+        SimStep {
+            next: s.next.to_vec(),
+            reward: s.reward,
+            fell: s.fell,
+            missed: s.missed,
+            u: s.u,
+            progress: 0.0,
+            speed: 0.0,
+        }
     }
     fn done(&self) -> bool {
         self.is_done()
@@ -183,7 +191,15 @@ impl SimEnv for WalkingSim {
     }
     fn step(&mut self, u: f64) -> SimStep {
         let s = WalkingSim::step(self, u);
-        SimStep { next: s.next.to_vec(), reward: s.reward, fell: s.fell, missed: false, u: s.u, progress: s.progress, speed: s.speed }
+        SimStep {
+            next: s.next.to_vec(),
+            reward: s.reward,
+            fell: s.fell,
+            missed: false,
+            u: s.u,
+            progress: s.progress,
+            speed: s.speed,
+        }
     }
     fn done(&self) -> bool {
         self.is_done()
@@ -252,7 +268,10 @@ impl<'a> ModelEnv<'a> {
     /// The model's state features (features minus `u_rad`), and the map from
     /// feature position to state index. Every non-action feature must be a
     /// state column of the task.
-    pub fn state_features(model: &dyn TransitionModel, task: Task) -> Result<(Vec<String>, Vec<Option<usize>>), RlError> {
+    pub fn state_features(
+        model: &dyn TransitionModel,
+        task: Task,
+    ) -> Result<(Vec<String>, Vec<Option<usize>>), RlError> {
         let known = task.state_names();
         let mut names = Vec::new();
         let mut map = Vec::new();
@@ -265,7 +284,11 @@ impl<'a> ModelEnv<'a> {
                 map.push(Some(names.len()));
                 names.push(f.clone());
             } else {
-                return Err(RlError::UnknownFeature { feature: f.clone(), action: ACTION.into(), states: known.join(", ") });
+                return Err(RlError::UnknownFeature {
+                    feature: f.clone(),
+                    action: ACTION.into(),
+                    states: known.join(", "),
+                });
             }
         }
         if !has_action {
@@ -356,11 +379,18 @@ mod tests {
 
     #[test]
     fn missing_target_or_unknown_feature_is_an_error_naming_it() {
-        let m = model(&["roll_rad", "phase_rad", "u_rad"], &["next_roll_rad"], vec![vec![1.0, 0.0, 0.0]], vec![0.0], 0.0);
-        let err = ModelEnv::new(&m, Task::Stepping, vec![0.0; 2], vec![1.0; 2], 0.0, (0.0, 0.0), -1.0).err().unwrap().to_string();
+        let m =
+            model(&["roll_rad", "phase_rad", "u_rad"], &["next_roll_rad"], vec![vec![1.0, 0.0, 0.0]], vec![0.0], 0.0);
+        let err = ModelEnv::new(&m, Task::Stepping, vec![0.0; 2], vec![1.0; 2], 0.0, (0.0, 0.0), -1.0)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(err.contains("next_phase_rad"), "{err}");
         let m = model(&["roll_rad", "speed", "u_rad"], &["next_roll_rad"], vec![vec![1.0, 0.0, 0.0]], vec![0.0], 0.0);
-        let err = ModelEnv::new(&m, Task::Stepping, vec![0.0; 2], vec![1.0; 2], 0.0, (0.0, 0.0), -1.0).err().unwrap().to_string();
+        let err = ModelEnv::new(&m, Task::Stepping, vec![0.0; 2], vec![1.0; 2], 0.0, (0.0, 0.0), -1.0)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(err.contains("`speed`"), "{err}");
     }
 

@@ -131,10 +131,8 @@ pub(crate) fn new_world() -> PhysicsWorld {
 
 /// A dynamic box of the robot (collides with the ground only).
 pub(crate) fn add_box(w: &mut PhysicsWorld, centre: (f64, f64), half: (f64, f64), mass: f64) -> RigidBodyHandle {
-    let body = RigidBodyBuilder::dynamic()
-        .translation(Vector::new(centre.0 as f32, centre.1 as f32))
-        .can_sleep(false)
-        .build();
+    let body =
+        RigidBodyBuilder::dynamic().translation(Vector::new(centre.0 as f32, centre.1 as f32)).can_sleep(false).build();
     let h = w.insert_body(body);
     let col = ColliderBuilder::cuboid(half.0 as f32, half.1 as f32)
         .mass(mass as f32)
@@ -201,7 +199,14 @@ pub(crate) struct Leg {
 
 /// Builds a leg hanging from `trunk` with the hip at lateral/forward offset
 /// `x`; `foot_half` is the foot's half size; `torque_limit` caps hip and ankle.
-pub(crate) fn add_leg(w: &mut PhysicsWorld, trunk: RigidBodyHandle, x: f64, foot_half: (f64, f64), foot_dx: f64, torque_limit: Option<f64>) -> Leg {
+pub(crate) fn add_leg(
+    w: &mut PhysicsWorld,
+    trunk: RigidBodyHandle,
+    x: f64,
+    foot_half: (f64, f64),
+    foot_dx: f64,
+    torque_limit: Option<f64>,
+) -> Leg {
     let thigh = add_box(w, (x, 0.17), (0.012, 0.05), 0.5);
     let shank = add_box(w, (x, 0.07), (0.012, 0.05), 0.4);
     let foot = add_box(w, (x + foot_dx, 0.01), foot_half, 0.2);
@@ -477,7 +482,11 @@ mod tests {
         let steps = run(2, &[-0.07; 16]);
         let (mut r, mut l) = (vec![], vec![]);
         for s in &steps[6..] {
-            if s.next.side > 0 { r.push(s.next.roll) } else { l.push(s.next.roll) }
+            if s.next.side > 0 {
+                r.push(s.next.roll)
+            } else {
+                l.push(s.next.roll)
+            }
         }
         let mr = r.iter().sum::<f64>() / r.len() as f64;
         let ml = l.iter().sum::<f64>() / l.len() as f64;

@@ -12,7 +12,9 @@ use anyhow::{bail, Context};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
-use super::gpc_train::{check_common, feature_rows, fit_classifier, labels, resolve_features, scores, GpcKernel, GpcParams};
+use super::gpc_train::{
+    check_common, feature_rows, fit_classifier, labels, resolve_features, scores, GpcKernel, GpcParams,
+};
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
 use crate::gp::{Likelihood, Method};
@@ -91,7 +93,8 @@ pub struct GpcCv;
 impl Stage for GpcCv {
     const KIND: &'static str = "gpc_cv";
     const VERSION: u32 = 1;
-    const DOC: &'static str = "k-fold cross-validation of the GP classifier: per-fold table, mean/std accuracy, bits, LML";
+    const DOC: &'static str =
+        "k-fold cross-validation of the GP classifier: per-fold table, mean/std accuracy, bits, LML";
     type Params = GpcCvParams;
     fn inputs() -> Vec<InputDecl> {
         vec![InputDecl::one("train", "the table to cross-validate")]
@@ -105,7 +108,10 @@ impl Stage for GpcCv {
     }
     fn check(p: &GpcCvParams) -> Result<(), super::params::ParamError> {
         if p.folds < 2 {
-            return Err(super::params::ParamError { key: Some("folds".into()), message: format!("invalid value {} for parameter `folds`: expected at least 2", p.folds) });
+            return Err(super::params::ParamError {
+                key: Some("folds".into()),
+                message: format!("invalid value {} for parameter `folds`: expected at least 2", p.folds),
+            });
         }
         check_common(&p.train_params())
     }
@@ -139,7 +145,8 @@ impl Stage for GpcCv {
             }
             let t0 = Instant::now();
             let seed = derive_seed(ctx.stream_seed("gpc_restarts"), &format!("fold{k}"));
-            let (model, fit) = fit_classifier(&tp, &features, &xtr, &ytr, seed).with_context(|| format!("fold {k} of {}", path.display()))?;
+            let (model, fit) = fit_classifier(&tp, &features, &xtr, &ytr, seed)
+                .with_context(|| format!("fold {k} of {}", path.display()))?;
             let secs = t0.elapsed().as_secs_f64();
             let s = scores(&model.predict_proba(&xte), &yte);
             let row = [

@@ -69,15 +69,27 @@ pub struct GpcTrain;
 impl Stage for GpcTrain {
     const KIND: &'static str = "gpc_train";
     const VERSION: u32 = 1;
-    const DOC: &'static str = "GP classifier (Laplace or EP) on one binary label: model, predictions, accuracy/LML/bits/Brier";
+    const DOC: &'static str =
+        "GP classifier (Laplace or EP) on one binary label: model, predictions, accuracy/LML/bits/Brier";
     type Params = GpcParams;
     fn inputs() -> Vec<InputDecl> {
-        vec![InputDecl::one("train", "training table"), InputDecl::optional("test", "test table (same feature columns)")]
+        vec![
+            InputDecl::one("train", "training table"),
+            InputDecl::optional("test", "test table (same feature columns)"),
+        ]
     }
     fn outputs(_: &GpcParams) -> Vec<OutputDecl> {
         vec![
-            OutputDecl::dataset("model", "model.json", "the fitted classifier (hyperparameters, standardisation, training inputs, predictive weights)"),
-            OutputDecl::dataset("predictions", "predictions.parquet", "row, split, label, latent_mean, latent_variance, probability"),
+            OutputDecl::dataset(
+                "model",
+                "model.json",
+                "the fitted classifier (hyperparameters, standardisation, training inputs, predictive weights)",
+            ),
+            OutputDecl::dataset(
+                "predictions",
+                "predictions.parquet",
+                "row, split, label, latent_mean, latent_variance, probability",
+            ),
         ]
     }
     fn check(p: &GpcParams) -> Result<(), super::params::ParamError> {
@@ -92,7 +104,8 @@ impl Stage for GpcTrain {
         let mut rows: Vec<usize> = (0..x.len()).collect();
         if let Some(cap) = p.max_train {
             if cap < x.len() {
-                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(derive_seed(ctx.seed, &format!("{}:max_train", ctx.stage)));
+                let mut rng =
+                    rand_chacha::ChaCha8Rng::seed_from_u64(derive_seed(ctx.seed, &format!("{}:max_train", ctx.stage)));
                 let mut keep = sample(&mut rng, x.len(), cap).into_vec();
                 keep.sort_unstable();
                 x = keep.iter().map(|&i| x[i].clone()).collect();
@@ -109,12 +122,14 @@ impl Stage for GpcTrain {
             None => None,
         };
         let t0 = Instant::now();
-        let (model, fit) = fit_classifier(p, &features, &x, &y, ctx.stream_seed("gpc_restarts")).with_context(|| format!("fitting `{}` on {}", p.label, train_path.display()))?;
+        let (model, fit) = fit_classifier(p, &features, &x, &y, ctx.stream_seed("gpc_restarts"))
+            .with_context(|| format!("fitting `{}` on {}", p.label, train_path.display()))?;
         let fit_seconds = t0.elapsed().as_secs_f64();
         model.save(ctx.output("model")?)?;
 
         let train_lat = model.predict_latent(&x);
-        let train_prob: Vec<f64> = train_lat.iter().map(|(m, v)| model.likelihood.predictive_probability(*m, *v)).collect();
+        let train_prob: Vec<f64> =
+            train_lat.iter().map(|(m, v)| model.likelihood.predictive_probability(*m, *v)).collect();
         let mut m = Metrics::new();
         m.insert("lml".into(), fit.lml);
         m.insert("length_scale".into(), fit.kernel.length_scale());
@@ -125,7 +140,8 @@ impl Stage for GpcTrain {
         m.insert("jitter".into(), fit.jitter);
         m.insert("train_rows".into(), x.len() as f64);
         m.insert("train_accuracy".into(), scores(&train_prob, &y).accuracy);
-        let (mut p_row, mut p_split, mut p_label, mut p_mean, mut p_var, mut p_prob) = (vec![], vec![], vec![], vec![], vec![], vec![]);
+        let (mut p_row, mut p_split, mut p_label, mut p_mean, mut p_var, mut p_prob) =
+            (vec![], vec![], vec![], vec![], vec![], vec![]);
         for (i, ((lm, lv), pr)) in train_lat.iter().zip(&train_prob).enumerate() {
             p_row.push(rows[i] as i64);
             p_split.push("train".to_string());
@@ -169,10 +185,16 @@ pub(crate) fn check_common(p: &GpcParams) -> Result<(), super::params::ParamErro
         return err("likelihood", "method `ep` requires `likelihood = \"probit\"` (EP moments are closed-form only for the probit); use `laplace` for `logit`".into());
     }
     if !(p.length_scale > 0.0 && p.length_scale.is_finite()) {
-        return err("length_scale", format!("invalid value {} for parameter `length_scale`: expected a positive number", p.length_scale));
+        return err(
+            "length_scale",
+            format!("invalid value {} for parameter `length_scale`: expected a positive number", p.length_scale),
+        );
     }
     if !(p.signal_variance > 0.0 && p.signal_variance.is_finite()) {
-        return err("signal_variance", format!("invalid value {} for parameter `signal_variance`: expected a positive number", p.signal_variance));
+        return err(
+            "signal_variance",
+            format!("invalid value {} for parameter `signal_variance`: expected a positive number", p.signal_variance),
+        );
     }
     if p.max_train.is_some_and(|m| m < 2) {
         return err("max_train", "invalid value for parameter `max_train`: expected at least 2 rows".into());
@@ -184,7 +206,13 @@ pub(crate) fn check_common(p: &GpcParams) -> Result<(), super::params::ParamErro
 }
 
 /// Fits and wraps the model for the given raw rows.
-pub(crate) fn fit_classifier(p: &GpcParams, features: &[String], x: &[Vec<f64>], y: &[f64], seed: u64) -> anyhow::Result<(GpcModel, gp::GpcFit)> {
+pub(crate) fn fit_classifier(
+    p: &GpcParams,
+    features: &[String],
+    x: &[Vec<f64>],
+    y: &[f64],
+    seed: u64,
+) -> anyhow::Result<(GpcModel, gp::GpcFit)> {
     let d = features.len();
     let st = if p.standardize { Standardizer::fit(x) } else { Standardizer::identity(d) };
     let xs: Inputs = st.apply_all(x);
@@ -211,7 +239,8 @@ pub(crate) fn resolve_features(df: &DataFrame, path: &Path, p: &GpcParams) -> an
             df.get_column_names().iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
         );
     }
-    let f = if p.features.is_empty() { default_features(df, &[p.label.clone()], &p.exclude) } else { p.features.clone() };
+    let f =
+        if p.features.is_empty() { default_features(df, &[p.label.clone()], &p.exclude) } else { p.features.clone() };
     if f.is_empty() {
         bail!("{}: no feature columns (every numeric column is the label, boolean, excluded or prefixed success_/outcome_/meta_); list `features`", path.display());
     }
@@ -271,7 +300,13 @@ pub(crate) fn labels(df: &DataFrame, path: &Path, label: &str) -> anyhow::Result
 fn check_two_classes(y: &[f64], path: &Path, label: &str) -> anyhow::Result<()> {
     let pos = y.iter().filter(|v| **v > 0.0).count();
     if pos == 0 || pos == y.len() {
-        bail!("{}: label column `{label}` has one class only (all {} of {} rows are {}); a classifier needs both", path.display(), y.len(), y.len(), if pos == 0 { "negative" } else { "positive" });
+        bail!(
+            "{}: label column `{label}` has one class only (all {} of {} rows are {}); a classifier needs both",
+            path.display(),
+            y.len(),
+            y.len(),
+            if pos == 0 { "negative" } else { "positive" }
+        );
     }
     Ok(())
 }

@@ -8,7 +8,9 @@ use anyhow::{bail, Context};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
-use super::gpr_train::{check_gpr, fit_regressor, read_regression_data, rmse_nlpd, GprKernel, GprParams, LinearBaseline};
+use super::gpr_train::{
+    check_gpr, fit_regressor, read_regression_data, rmse_nlpd, GprKernel, GprParams, LinearBaseline,
+};
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
 use crate::pipeline::context::derive_seed;
@@ -68,17 +70,25 @@ pub struct GprCv;
 impl Stage for GprCv {
     const KIND: &'static str = "gpr_cv";
     const VERSION: u32 = 1;
-    const DOC: &'static str = "k-fold cross-validation of GP regression vs least squares: per-fold, per-target RMSE/NLPD/LML";
+    const DOC: &'static str =
+        "k-fold cross-validation of GP regression vs least squares: per-fold, per-target RMSE/NLPD/LML";
     type Params = GprCvParams;
     fn inputs() -> Vec<InputDecl> {
         vec![InputDecl::many("train", "tables to cross-validate, concatenated row-wise")]
     }
     fn outputs(_: &GprCvParams) -> Vec<OutputDecl> {
-        vec![OutputDecl::dataset("folds", "folds.parquet", "fold, target, train_rows, test_rows, lml, rmse, nlpd, rmse_linear, nlpd_linear")]
+        vec![OutputDecl::dataset(
+            "folds",
+            "folds.parquet",
+            "fold, target, train_rows, test_rows, lml, rmse, nlpd, rmse_linear, nlpd_linear",
+        )]
     }
     fn check(p: &GprCvParams) -> Result<(), super::params::ParamError> {
         if p.folds < 2 {
-            return Err(super::params::ParamError { key: Some("folds".into()), message: format!("invalid value {} for parameter `folds`: expected at least 2", p.folds) });
+            return Err(super::params::ParamError {
+                key: Some("folds".into()),
+                message: format!("invalid value {} for parameter `folds`: expected at least 2", p.folds),
+            });
         }
         check_gpr(&p.train_params())
     }

@@ -24,10 +24,17 @@ crate::stage_params! {
 pub struct GprGrid;
 
 /// The grid as columns (x, y, mean, std), x slowest.
-pub(crate) fn grid_values(model: &dyn TransitionModel, p: &GprGridParams, means: &[f64], ranges: [(f64, f64); 2]) -> anyhow::Result<[Vec<f64>; 4]> {
+pub(crate) fn grid_values(
+    model: &dyn TransitionModel,
+    p: &GprGridParams,
+    means: &[f64],
+    ranges: [(f64, f64); 2],
+) -> anyhow::Result<[Vec<f64>; 4]> {
     let f = model.features();
     let pos = |name: &str| {
-        f.iter().position(|x| x == name).with_context(|| format!("feature `{name}` is not a model feature ({})", f.join(", ")))
+        f.iter()
+            .position(|x| x == name)
+            .with_context(|| format!("feature `{name}` is not a model feature ({})", f.join(", ")))
     };
     let (ix, iy) = (pos(&p.x)?, pos(&p.y)?);
     let it = model
@@ -56,20 +63,30 @@ pub(crate) fn grid_values(model: &dyn TransitionModel, p: &GprGridParams, means:
 impl Stage for GprGrid {
     const KIND: &'static str = "gpr_grid";
     const VERSION: u32 = 1;
-    const DOC: &'static str = "GP predictive mean of a target over a 2-D feature grid (seed Fig. 12), other features at their data mean";
+    const DOC: &'static str =
+        "GP predictive mean of a target over a 2-D feature grid (seed Fig. 12), other features at their data mean";
     type Params = GprGridParams;
     fn inputs() -> Vec<InputDecl> {
-        vec![InputDecl::one("model", "GP JSON from gpr_train"), InputDecl::one("data", "the table the GP was trained on (ranges and means)")]
+        vec![
+            InputDecl::one("model", "GP JSON from gpr_train"),
+            InputDecl::one("data", "the table the GP was trained on (ranges and means)"),
+        ]
     }
     fn outputs(_: &GprGridParams) -> Vec<OutputDecl> {
         vec![OutputDecl::dataset("grid", "grid.parquet", "columns <x>, <y>, mean, std (std includes the noise term)")]
     }
     fn check(p: &GprGridParams) -> Result<(), super::params::ParamError> {
         if p.grid < 2 {
-            return Err(super::params::ParamError { key: Some("grid".into()), message: format!("grid must be at least 2, got {}", p.grid) });
+            return Err(super::params::ParamError {
+                key: Some("grid".into()),
+                message: format!("grid must be at least 2, got {}", p.grid),
+            });
         }
         if p.x == p.y {
-            return Err(super::params::ParamError { key: Some("y".into()), message: format!("x and y must differ, both are `{}`", p.x) });
+            return Err(super::params::ParamError {
+                key: Some("y".into()),
+                message: format!("x and y must differ, both are `{}`", p.x),
+            });
         }
         Ok(())
     }

@@ -68,15 +68,27 @@ pub struct GprTrain;
 impl Stage for GprTrain {
     const KIND: &'static str = "gpr_train";
     const VERSION: u32 = 1;
-    const DOC: &'static str = "GP regression, one GP per target (ARD SE + noise): model, test predictions, RMSE/NLPD vs least squares";
+    const DOC: &'static str =
+        "GP regression, one GP per target (ARD SE + noise): model, test predictions, RMSE/NLPD vs least squares";
     type Params = GprParams;
     fn inputs() -> Vec<InputDecl> {
-        vec![InputDecl::many("train", "training tables, concatenated row-wise"), InputDecl::optional("test", "test table")]
+        vec![
+            InputDecl::many("train", "training tables, concatenated row-wise"),
+            InputDecl::optional("test", "test table"),
+        ]
     }
     fn outputs(_: &GprParams) -> Vec<OutputDecl> {
         vec![
-            OutputDecl::dataset("model", "model.json", "the fitted regressors (hyperparameters, standardisation, training inputs, α)"),
-            OutputDecl::dataset("predictions", "predictions.parquet", "test rows: row, target, observed, mean, variance (noise included)"),
+            OutputDecl::dataset(
+                "model",
+                "model.json",
+                "the fitted regressors (hyperparameters, standardisation, training inputs, α)",
+            ),
+            OutputDecl::dataset(
+                "predictions",
+                "predictions.parquet",
+                "test rows: row, target, observed, mean, variance (noise included)",
+            ),
         ]
     }
     fn check(p: &GprParams) -> Result<(), super::params::ParamError> {
@@ -89,7 +101,8 @@ impl Stage for GprTrain {
             None => None,
         };
         let t0 = Instant::now();
-        let (model, mut m) = fit_regressor(p, &features, &x, &ys, ctx.stream_seed(&format!("gpr_restarts/{}", p.seed)))?;
+        let (model, mut m) =
+            fit_regressor(p, &features, &x, &ys, ctx.stream_seed(&format!("gpr_restarts/{}", p.seed)))?;
         m.insert("fit_seconds".into(), t0.elapsed().as_secs_f64());
         m.insert("train_rows".into(), x.len() as f64);
         model.save(ctx.output("model")?)?;
@@ -116,7 +129,12 @@ impl Stage for GprTrain {
             }
             m.insert("test_rows".into(), tx.len() as f64);
         }
-        let t = Table::new().i64("row", "", rows).str("target", tgt).f64("observed", "", obs).f64("mean", "", mean).f64("variance", "", var);
+        let t = Table::new()
+            .i64("row", "", rows)
+            .str("target", tgt)
+            .f64("observed", "", obs)
+            .f64("mean", "", mean)
+            .f64("variance", "", var);
         data::write_parquet(ctx.output("predictions")?, &t, &ctx.file_meta())?;
         Ok(m)
     }
@@ -127,7 +145,9 @@ pub(crate) fn check_gpr(p: &GprParams) -> Result<(), super::params::ParamError> 
     if p.targets.is_empty() {
         return err("targets", "invalid value [] for parameter `targets`: expected at least one column".into());
     }
-    for (k, v) in [("length_scale", p.length_scale), ("signal_variance", p.signal_variance), ("noise_variance", p.noise_variance)] {
+    for (k, v) in
+        [("length_scale", p.length_scale), ("signal_variance", p.signal_variance), ("noise_variance", p.noise_variance)]
+    {
         if !(v > 0.0 && v.is_finite()) {
             return err(k, format!("invalid value {v} for parameter `{k}`: expected a positive number"));
         }
@@ -139,12 +159,19 @@ pub(crate) fn check_gpr(p: &GprParams) -> Result<(), super::params::ParamError> 
 }
 
 /// Features (resolved on the first table) and targets of several tables, concatenated.
-pub(crate) fn read_regression_data(paths: &[PathBuf], p: &GprParams) -> anyhow::Result<(Vec<String>, Vec<Vec<f64>>, Vec<Vec<f64>>)> {
+pub(crate) fn read_regression_data(
+    paths: &[PathBuf],
+    p: &GprParams,
+) -> anyhow::Result<(Vec<String>, Vec<Vec<f64>>, Vec<Vec<f64>>)> {
     let Some(first) = paths.first() else { bail!("input `train` lists no tables") };
     let df = data::read_table(first)?;
-    let features = if p.features.is_empty() { default_features(&df, &p.targets, &p.exclude) } else { p.features.clone() };
+    let features =
+        if p.features.is_empty() { default_features(&df, &p.targets, &p.exclude) } else { p.features.clone() };
     if features.is_empty() {
-        bail!("{}: no feature columns left after removing targets and excluded columns; list `features`", first.display());
+        bail!(
+            "{}: no feature columns left after removing targets and excluded columns; list `features`",
+            first.display()
+        );
     }
     let mut x = Vec::new();
     let mut ys = vec![Vec::new(); p.targets.len()];
@@ -169,7 +196,13 @@ fn read_with(path: &Path, features: &[String], targets: &[String]) -> anyhow::Re
 }
 
 /// Fits every target; metrics lml_*, hyperparameters and evaluations per target.
-pub(crate) fn fit_regressor(p: &GprParams, features: &[String], x: &[Vec<f64>], ys: &[Vec<f64>], seed: u64) -> anyhow::Result<(GprModel, Metrics)> {
+pub(crate) fn fit_regressor(
+    p: &GprParams,
+    features: &[String],
+    x: &[Vec<f64>],
+    ys: &[Vec<f64>],
+    seed: u64,
+) -> anyhow::Result<(GprModel, Metrics)> {
     let d = features.len();
     let st = if p.standardize { Standardizer::fit(x) } else { Standardizer::identity(d) };
     let xs: Inputs = st.apply_all(x);
@@ -191,8 +224,9 @@ pub(crate) fn fit_regressor(p: &GprParams, features: &[String], x: &[Vec<f64>], 
             (0.0, 1.0)
         };
         let yn: Vec<f64> = y.iter().map(|v| (v - mean) / scale).collect();
-        let (kernel, post, rep) = fit_gpr(&xs, &yn, &k0, p.optimize, p.restarts, seed ^ t as u64, &HyperBounds::default())
-            .with_context(|| format!("fitting target `{name}`"))?;
+        let (kernel, post, rep) =
+            fit_gpr(&xs, &yn, &k0, p.optimize, p.restarts, seed ^ t as u64, &HyperBounds::default())
+                .with_context(|| format!("fitting target `{name}`"))?;
         let tm = GprTargetModel::new(name, kernel.clone(), &post, mean, scale, y.len());
         m.insert(format!("lml_{name}"), tm.lml);
         m.insert(format!("signal_variance_{name}"), kernel.signal_variance() * scale * scale);
@@ -207,7 +241,8 @@ pub(crate) fn fit_regressor(p: &GprParams, features: &[String], x: &[Vec<f64>], 
         m.insert(format!("jitter_{name}"), post.jitter);
         outputs.push(tm);
     }
-    let model = GprModel { features: features.to_vec(), targets: p.targets.clone(), standardizer: st, x_train: xs, outputs };
+    let model =
+        GprModel { features: features.to_vec(), targets: p.targets.clone(), standardizer: st, x_train: xs, outputs };
     Ok((model, m))
 }
 
@@ -276,7 +311,10 @@ mod tests {
     #[test]
     fn linear_baseline_recovers_a_plane() {
         let x: Vec<Vec<f64>> = (0..20).map(|i| vec![i as f64, (i * i % 7) as f64]).collect();
-        let y: Vec<f64> = x.iter().map(|r| 1.5 + 2.0 * r[0] - 0.5 * r[1] + if r[0] as usize % 2 == 0 { 0.01 } else { -0.01 }).collect();
+        let y: Vec<f64> = x
+            .iter()
+            .map(|r| 1.5 + 2.0 * r[0] - 0.5 * r[1] + if r[0] as usize % 2 == 0 { 0.01 } else { -0.01 })
+            .collect();
         let lin = LinearBaseline::fit(&x, &y).unwrap();
         let (m, v) = lin.predict(&[3.0, 2.0]);
         assert!((m - (1.5 + 6.0 - 1.0)).abs() < 0.02, "{m}");

@@ -6,19 +6,19 @@
 //! [`StageCtx`]. Stages know nothing about caching: the engine gives them
 //! temporary output paths and moves the results into place on success.
 
-pub mod gpr_grid;
 pub mod gpc_cv;
 pub mod gpc_train;
 pub mod gpr_cv;
+pub mod gpr_grid;
 pub mod gpr_train;
 pub mod params;
 pub mod policy_eval;
-pub mod rl_train;
 pub mod report;
+pub mod rl_train;
 pub mod source;
-pub mod stepping_rollouts;
 pub mod split;
 pub mod stairs_dataset;
+pub mod stepping_rollouts;
 pub mod supervisor_eval;
 pub mod testing;
 pub mod walking_rollouts;
@@ -215,7 +215,20 @@ pub fn describe(only: Option<&str>, md: bool) -> Result<String, String> {
                 s.push_str("Inputs: ");
                 let list: Vec<String> = inputs
                     .iter()
-                    .map(|i| format!("`{}`{} — {}", i.name, if i.many { " (list)" } else if !i.required { " (optional)" } else { "" }, i.doc))
+                    .map(|i| {
+                        format!(
+                            "`{}`{} — {}",
+                            i.name,
+                            if i.many {
+                                " (list)"
+                            } else if !i.required {
+                                " (optional)"
+                            } else {
+                                ""
+                            },
+                            i.doc
+                        )
+                    })
                     .collect();
                 s.push_str(&list.join("; "));
                 s.push_str("\n\n");
@@ -235,7 +248,13 @@ pub fn describe(only: Option<&str>, md: bool) -> Result<String, String> {
         } else {
             s.push_str(&format!("{} (version {}): {}\n", k.kind(), k.version(), k.doc()));
             for i in &inputs {
-                let tag = if i.many { "list" } else if i.required { "required" } else { "optional" };
+                let tag = if i.many {
+                    "list"
+                } else if i.required {
+                    "required"
+                } else {
+                    "optional"
+                };
                 s.push_str(&format!("  input  {:<22} {tag}: {}\n", i.name, i.doc));
             }
             for d in &docs {

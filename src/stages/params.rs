@@ -39,7 +39,11 @@ pub fn show_default<T: serde::Serialize>(v: T) -> String {
         Ok(serde_json::Value::Null) => "none".into(),
         Ok(serde_json::Value::Number(n)) if n.is_f64() => {
             let x = n.as_f64().unwrap_or_default();
-            if x == x.trunc() && x.abs() < 1e15 { format!("{x:.1}") } else { x.to_string() }
+            if x == x.trunc() && x.abs() < 1e15 {
+                format!("{x:.1}")
+            } else {
+                x.to_string()
+            }
         }
         Ok(other) => other.to_string(),
         Err(_) => "?".into(),
@@ -87,7 +91,11 @@ pub fn short_value(v: &toml::Value) -> String {
         toml::Value::String(s) => format!("{s:?}"),
         other => other.to_string(),
     };
-    if s.len() > 40 { format!("{}…", &s[..40]) } else { s }
+    if s.len() > 40 {
+        format!("{}…", &s[..40])
+    } else {
+        s
+    }
 }
 
 /// Declares a stage's parameter struct.

@@ -40,7 +40,11 @@ impl Stage for PolicyEval {
         vec![InputDecl::optional("policy", "policy JSON from rl_train (absent: nominal pattern, u = 0)")]
     }
     fn outputs(_: &PolicyEvalParams) -> Vec<OutputDecl> {
-        vec![OutputDecl::dataset("sections", "sections.parquet", "seed, k (1-based section), roll_deg (stepping) or speed_m_s (walking)")]
+        vec![OutputDecl::dataset(
+            "sections",
+            "sections.parquet",
+            "seed, k (1-based section), roll_deg (stepping) or speed_m_s (walking)",
+        )]
     }
     fn check(p: &PolicyEvalParams) -> Result<(), super::params::ParamError> {
         let err = |k: &str, m: String| Err(super::params::ParamError { key: Some(k.into()), message: m });
@@ -54,7 +58,8 @@ impl Stage for PolicyEval {
     }
     fn run(p: &PolicyEvalParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         let policy = ctx.input_opt("policy").map(|path| read_policy(path, p.task)).transpose()?;
-        let runs = evaluate(p.task, policy.as_ref(), p.seeds, p.sections, ctx.stream_seed(&format!("policy_eval/{}", p.seed)));
+        let runs =
+            evaluate(p.task, policy.as_ref(), p.seeds, p.sections, ctx.stream_seed(&format!("policy_eval/{}", p.seed)));
         let (mut seed, mut k, mut v) = (vec![], vec![], vec![]);
         for r in &runs {
             for (i, x) in r.values.iter().enumerate() {

@@ -12,9 +12,9 @@
 use anyhow::Context;
 
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
+use crate::report::facts;
 use crate::report::load::{self, Wired};
 use crate::report::sections::{self, is_timing, Options};
-use crate::report::facts;
 
 crate::stage_params! {
     pub struct ReportParams {
@@ -54,12 +54,19 @@ impl Stage for Report {
     fn outputs(_: &ReportParams) -> Vec<OutputDecl> {
         vec![
             OutputDecl::report("readme", "README.md", "the report: Markdown tables, figure links, run facts"),
-            OutputDecl::report("figures", "figures/", "SVG figures referenced by the README, and README.md listing them"),
+            OutputDecl::report(
+                "figures",
+                "figures/",
+                "SVG figures referenced by the README, and README.md listing them",
+            ),
         ]
     }
     fn check(p: &ReportParams) -> Result<(), super::params::ParamError> {
         let bad = |k: &str, v: usize| {
-            Err(super::params::ParamError { key: Some(k.into()), message: format!("invalid value {v} for parameter `{k}`: expected at least 2") })
+            Err(super::params::ParamError {
+                key: Some(k.into()),
+                message: format!("invalid value {v} for parameter `{k}`: expected at least 2"),
+            })
         };
         if p.calibration_bins < 2 {
             return bad("calibration_bins", p.calibration_bins);
@@ -80,14 +87,16 @@ impl Stage for Report {
             }
         }
         let params_of = |stage: &str| facts::read_params(&ctx.workspace, &ctx.pipeline, stage);
-        let inputs = load::load(&wired, &params_of).with_context(|| format!("stage `{}`: reading the report's inputs", ctx.stage))?;
+        let inputs = load::load(&wired, &params_of)
+            .with_context(|| format!("stage `{}`: reading the report's inputs", ctx.stage))?;
         let opts = Options {
             title: p.title.clone().unwrap_or_else(|| format!("Results: {}", ctx.pipeline)),
             calibration_bins: p.calibration_bins,
             grid_bins: p.grid_bins,
             ..Options::default()
         };
-        let report = sections::build(&inputs, &opts).with_context(|| format!("stage `{}`: building the report", ctx.stage))?;
+        let report =
+            sections::build(&inputs, &opts).with_context(|| format!("stage `{}`: building the report", ctx.stage))?;
 
         let mut readme = report.markdown.clone();
         if p.run_facts {
@@ -97,7 +106,9 @@ impl Stage for Report {
             let timings: Vec<(String, String, f64)> = inputs
                 .metrics
                 .iter()
-                .flat_map(|m| m.metrics.iter().filter(|(k, _)| is_timing(k)).map(move |(k, v)| (m.stage.clone(), k.clone(), *v)))
+                .flat_map(|m| {
+                    m.metrics.iter().filter(|(k, _)| is_timing(k)).map(move |(k, v)| (m.stage.clone(), k.clone(), *v))
+                })
                 .collect();
             let fs = facts::read_facts(&ctx.workspace, &ctx.pipeline, &stages);
             readme.push_str(&facts::render(&fs, &timings, rayon::current_num_threads(), &ctx.file_meta().git_commit));

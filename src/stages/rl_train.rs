@@ -47,14 +47,21 @@ pub(crate) fn start_states(path: &std::path::Path, names: &[String]) -> anyhow::
     let df = data::read_table(path)?;
     let fell = if df.column("fell").is_ok() { data::column_f64(&df, "fell", path)? } else { vec![0.0; df.height()] };
     let cols: Vec<Vec<f64>> = names.iter().map(|n| data::column_f64(&df, n, path)).collect::<Result<_, _>>()?;
-    let rows: Vec<Vec<f64>> = (0..df.height()).filter(|&i| fell[i] == 0.0).map(|i| cols.iter().map(|c| c[i]).collect()).collect();
+    let rows: Vec<Vec<f64>> =
+        (0..df.height()).filter(|&i| fell[i] == 0.0).map(|i| cols.iter().map(|c| c[i]).collect()).collect();
     if rows.is_empty() {
         anyhow::bail!("{}: no transitions without a fall to start episodes from", path.display());
     }
     Ok(rows)
 }
 
-pub(crate) fn train_on(model: &dyn TransitionModel, data_path: &std::path::Path, p: &RlTrainParams, seed: u64, tick: impl FnMut(usize)) -> anyhow::Result<(PolicyFile, Vec<EpisodeStat>)> {
+pub(crate) fn train_on(
+    model: &dyn TransitionModel,
+    data_path: &std::path::Path,
+    p: &RlTrainParams,
+    seed: u64,
+    tick: impl FnMut(usize),
+) -> anyhow::Result<(PolicyFile, Vec<EpisodeStat>)> {
     let (names, _) = ModelEnv::state_features(model, p.task)?;
     let starts = start_states(data_path, &names)?;
     let dims = names.len();
@@ -66,7 +73,10 @@ pub(crate) fn train_on(model: &dyn TransitionModel, data_path: &std::path::Path,
     let u_lo = u.iter().cloned().fold(f64::INFINITY, f64::min).max(t_lo);
     let u_hi = u.iter().cloned().fold(f64::NEG_INFINITY, f64::max).min(t_hi);
     if !(u_lo <= u_hi) {
-        anyhow::bail!("{}: column `{ACTION}` has no values inside the task's action range [{t_lo}, {t_hi}]", data_path.display());
+        anyhow::bail!(
+            "{}: column `{ACTION}` has no values inside the task's action range [{t_lo}, {t_hi}]",
+            data_path.display()
+        );
     }
     let exit = p.exit_reward.unwrap_or(p.task.model_exit_reward());
     let env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
@@ -97,18 +107,26 @@ pub(crate) fn curve_table(curve: &[EpisodeStat]) -> Table {
 impl Stage for RlTrain {
     const KIND: &'static str = "rl_train";
     const VERSION: u32 = 1;
-    const DOC: &'static str = "actor-critic (NGnet critic, TD(0), Gaussian policy, eligibility traces) on a GP transition model";
+    const DOC: &'static str =
+        "actor-critic (NGnet critic, TD(0), Gaussian policy, eligibility traces) on a GP transition model";
     type Params = RlTrainParams;
     fn inputs() -> Vec<InputDecl> {
         vec![
-            InputDecl::one("model", "GP JSON from gpr_train (features: state columns and u_rad; targets: next_<state>)"),
+            InputDecl::one(
+                "model",
+                "GP JSON from gpr_train (features: state columns and u_rad; targets: next_<state>)",
+            ),
             InputDecl::one("data", "transitions table: start states and the NGnet range"),
         ]
     }
     fn outputs(_: &RlTrainParams) -> Vec<OutputDecl> {
         vec![
             OutputDecl::dataset("policy", "policy.json", "the learned policy (NGnet, w_mu, w_sigma, critic, settings)"),
-            OutputDecl::dataset("curve", "curve.parquet", "learning curve: episode, return, discounted_return, sections, terminated, mean_abs_td"),
+            OutputDecl::dataset(
+                "curve",
+                "curve.parquet",
+                "learning curve: episode, return, discounted_return, sections, terminated, mean_abs_td",
+            ),
         ]
     }
     fn check(p: &RlTrainParams) -> Result<(), super::params::ParamError> {
@@ -145,7 +163,8 @@ impl Stage for RlTrain {
         let json = serde_json::to_string_pretty(&policy).context("serialising the policy")?;
         let out = ctx.output("policy")?;
         std::fs::write(out, json).with_context(|| format!("writing {}", out.display()))?;
-        data::write_parquet(ctx.output("curve")?, &curve_table(&curve), &ctx.file_meta()).context("writing the learning curve")?;
+        data::write_parquet(ctx.output("curve")?, &curve_table(&curve), &ctx.file_meta())
+            .context("writing the learning curve")?;
         let tail = &curve[curve.len().saturating_sub(100)..];
         let head = &curve[..curve.len().min(100)];
         let mean = |c: &[EpisodeStat]| c.iter().map(|e| e.ret).sum::<f64>() / c.len().max(1) as f64;

@@ -46,11 +46,15 @@ impl Stage for Split {
         ]
     }
     fn check(p: &SplitParams) -> Result<(), super::params::ParamError> {
-        let ok = p.train.is_finite() && ((p.train > 0.0 && p.train < 1.0) || (p.train >= 1.0 && p.train.fract() == 0.0));
+        let ok =
+            p.train.is_finite() && ((p.train > 0.0 && p.train < 1.0) || (p.train >= 1.0 && p.train.fract() == 0.0));
         if !ok {
             return Err(super::params::ParamError {
                 key: Some("train".into()),
-                message: format!("invalid value {} for parameter `train`: expected a whole row count ≥ 1 or a fraction in (0, 1)", p.train),
+                message: format!(
+                    "invalid value {} for parameter `train`: expected a whole row count ≥ 1 or a fraction in (0, 1)",
+                    p.train
+                ),
             });
         }
         Ok(())
@@ -69,7 +73,11 @@ impl Stage for Split {
             Some(col) => {
                 let c = table.column(col).ok_or_else(|| {
                     let names: Vec<&str> = table.columns.iter().map(|c| c.name.as_str()).collect();
-                    anyhow::anyhow!("{}: stratify column `{col}` not found (columns: {})", path.display(), names.join(", "))
+                    anyhow::anyhow!(
+                        "{}: stratify column `{col}` not found (columns: {})",
+                        path.display(),
+                        names.join(", ")
+                    )
                 })?;
                 for i in 0..n {
                     groups.entry(cell_key(&c.data, i)).or_default().push(i);
@@ -77,7 +85,8 @@ impl Stage for Split {
             }
         }
         // Largest-remainder allocation of n_train over the groups.
-        let quotas: Vec<(String, f64)> = groups.iter().map(|(k, v)| (k.clone(), v.len() as f64 * n_train as f64 / n as f64)).collect();
+        let quotas: Vec<(String, f64)> =
+            groups.iter().map(|(k, v)| (k.clone(), v.len() as f64 * n_train as f64 / n as f64)).collect();
         let mut alloc: BTreeMap<String, usize> = quotas.iter().map(|(k, q)| (k.clone(), q.floor() as usize)).collect();
         let mut left = n_train - alloc.values().sum::<usize>();
         let mut order: Vec<&(String, f64)> = quotas.iter().collect();
@@ -117,7 +126,11 @@ fn train_count(train: f64, n: usize) -> anyhow::Result<usize> {
     }
     let k = if train < 1.0 { (train * n as f64).round() as usize } else { train as usize };
     if k == 0 || k >= n {
-        bail!("`train` = {train} leaves {} training and {} test rows; expected at least one of each", k.min(n), n - k.min(n));
+        bail!(
+            "`train` = {train} leaves {} training and {} test rows; expected at least one of each",
+            k.min(n),
+            n - k.min(n)
+        );
     }
     Ok(k)
 }
@@ -173,25 +186,48 @@ pub fn read_full_table(path: &Path) -> anyhow::Result<Table> {
     for col in df.columns() {
         let name = col.name().to_string();
         let s = col.as_materialized_series();
-        let bad_null = |row: usize| anyhow::anyhow!("{}: column `{name}`, row {row}: missing value (null)", path.display());
+        let bad_null =
+            |row: usize| anyhow::anyhow!("{}: column `{name}`, row {row}: missing value (null)", path.display());
         let dt = col.dtype().clone();
         let data = if dt.is_float() {
             let s = s.cast(&P::Float64)?;
-            let v: Vec<f64> = s.f64()?.iter().enumerate().map(|(i, v)| v.ok_or_else(|| bad_null(i))).collect::<anyhow::Result<_>>()?;
+            let v: Vec<f64> = s
+                .f64()?
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v.ok_or_else(|| bad_null(i)))
+                .collect::<anyhow::Result<_>>()?;
             ColumnData::F64(v)
         } else if dt.is_integer() {
             let s = s.cast(&P::Int64)?;
-            let v: Vec<i64> = s.i64()?.iter().enumerate().map(|(i, v)| v.ok_or_else(|| bad_null(i))).collect::<anyhow::Result<_>>()?;
+            let v: Vec<i64> = s
+                .i64()?
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v.ok_or_else(|| bad_null(i)))
+                .collect::<anyhow::Result<_>>()?;
             ColumnData::I64(v)
         } else if matches!(dt, P::Boolean) {
-            let v: Vec<bool> = s.bool()?.iter().enumerate().map(|(i, v)| v.ok_or_else(|| bad_null(i))).collect::<anyhow::Result<_>>()?;
+            let v: Vec<bool> = s
+                .bool()?
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v.ok_or_else(|| bad_null(i)))
+                .collect::<anyhow::Result<_>>()?;
             ColumnData::Bool(v)
         } else if matches!(dt, P::String) {
-            let v: Vec<String> =
-                s.str()?.iter().enumerate().map(|(i, v)| v.map(|s| s.to_string()).ok_or_else(|| bad_null(i))).collect::<anyhow::Result<_>>()?;
+            let v: Vec<String> = s
+                .str()?
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v.map(|s| s.to_string()).ok_or_else(|| bad_null(i)))
+                .collect::<anyhow::Result<_>>()?;
             ColumnData::Str(v)
         } else {
-            bail!("{}: column `{name}` has type {dt}, which split cannot copy (expected numbers, booleans or strings)", path.display());
+            bail!(
+                "{}: column `{name}` has type {dt}, which split cannot copy (expected numbers, booleans or strings)",
+                path.display()
+            );
         };
         t.columns.push(Column { unit: units.get(&name).cloned().unwrap_or_default(), name, data });
     }

@@ -115,7 +115,8 @@ impl Prepared {
             .par_iter()
             .map(|&(r, g)| {
                 let (s, i, j) = (r / (nd * nh), (r / nh) % nd, r % nh);
-                let out = ds::stair_trial(&self.gaits, &self.reference, &self.cfg, &self.stances[s].body, dist[i], hgt[j], g);
+                let out =
+                    ds::stair_trial(&self.gaits, &self.reference, &self.cfg, &self.stances[s].body, dist[i], hgt[j], g);
                 on_episode();
                 out
             })
@@ -163,7 +164,10 @@ impl Prepared {
                 .f64(
                     &format!("outcome_{n}_stable_distance"),
                     "mixed",
-                    per_row.iter().map(|r| if r[g].stable_distance.is_finite() { r[g].stable_distance } else { f64::NAN }).collect(),
+                    per_row
+                        .iter()
+                        .map(|r| if r[g].stable_distance.is_finite() { r[g].stable_distance } else { f64::NAN })
+                        .collect(),
                 );
         }
         (t, per_row)
@@ -208,16 +212,28 @@ impl Stage for StairsDataset {
             return bad("shards", "shards must be at least 1".into());
         }
         if !(p.distance_min_m > 0.0 && p.distance_min_m <= p.distance_max_m) {
-            return bad("distance_min_m", format!("expected 0 < distance_min_m <= distance_max_m, got {} and {}", p.distance_min_m, p.distance_max_m));
+            return bad(
+                "distance_min_m",
+                format!(
+                    "expected 0 < distance_min_m <= distance_max_m, got {} and {}",
+                    p.distance_min_m, p.distance_max_m
+                ),
+            );
         }
         if !(p.height_min_m >= 0.0 && p.height_min_m <= p.height_max_m) {
-            return bad("height_min_m", format!("expected 0 <= height_min_m <= height_max_m, got {} and {}", p.height_min_m, p.height_max_m));
+            return bad(
+                "height_min_m",
+                format!("expected 0 <= height_min_m <= height_max_m, got {} and {}", p.height_min_m, p.height_max_m),
+            );
         }
         if !(p.horizon_s > 0.0) {
             return bad("horizon_s", format!("expected a positive horizon, got {}", p.horizon_s));
         }
         if !(p.dt_s > 0.0 && p.dt_s <= 0.002) {
-            return bad("dt_s", format!("expected 0 < dt_s <= 0.002 s (the PD loop is unstable beyond), got {}", p.dt_s));
+            return bad(
+                "dt_s",
+                format!("expected 0 < dt_s <= 0.002 s (the PD loop is unstable beyond), got {}", p.dt_s),
+            );
         }
         Ok(())
     }

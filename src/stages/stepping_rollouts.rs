@@ -44,7 +44,8 @@ pub(crate) fn check_rollout_params(p: &RolloutParams) -> Result<(), super::param
 /// Reads a policy JSON written by `rl_train` and checks it is for `task`.
 pub(crate) fn read_policy(path: &std::path::Path, task: Task) -> anyhow::Result<PolicyFile> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading policy {}", path.display()))?;
-    let p: PolicyFile = serde_json::from_str(&text).with_context(|| format!("{}: not a policy JSON from rl_train", path.display()))?;
+    let p: PolicyFile =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a policy JSON from rl_train", path.display()))?;
     p.validate().with_context(|| format!("{}: invalid policy", path.display()))?;
     if p.task != task {
         anyhow::bail!("{}: policy is for task `{}`, expected `{}`", path.display(), p.task.name(), task.name());
@@ -56,9 +57,11 @@ pub(crate) fn read_policy(path: &std::path::Path, task: Task) -> anyhow::Result<
 /// `next_<state>`, (walking: `next_progress_m`, `meta_speed_m_s`), `reward`,
 /// `fell`, `meta_missed`.
 pub(crate) fn transitions_table(task: Task, rows: &[Transition]) -> Table {
-    let mut t = Table::new()
-        .i64("meta_rollout", "", rows.iter().map(|r| r.rollout as i64).collect())
-        .i64("meta_k", "", rows.iter().map(|r| r.k as i64).collect());
+    let mut t = Table::new().i64("meta_rollout", "", rows.iter().map(|r| r.rollout as i64).collect()).i64(
+        "meta_k",
+        "",
+        rows.iter().map(|r| r.k as i64).collect(),
+    );
     for (i, (name, unit)) in task.state_columns().iter().enumerate() {
         t = t.f64(name, unit, rows.iter().map(|r| r.x[i]).collect());
     }
@@ -79,7 +82,16 @@ pub(crate) fn run_task(task: Task, p: &RolloutParams, ctx: &StageCtx) -> anyhow:
     let policy = ctx.input_opt("policy").map(|path| read_policy(path, task)).transpose()?;
     let pb = ctx.progress((p.rollouts * p.sections) as u64, "sections");
     let tick = || pb.inc(1);
-    let rows = run_rollouts(task, p.rollouts, p.sections, policy.as_ref(), p.noise, p.noise_std, ctx.stream_seed(&format!("rollouts/{}", p.seed)), &tick);
+    let rows = run_rollouts(
+        task,
+        p.rollouts,
+        p.sections,
+        policy.as_ref(),
+        p.noise,
+        p.noise_std,
+        ctx.stream_seed(&format!("rollouts/{}", p.seed)),
+        &tick,
+    );
     pb.finish_and_clear();
     let t = transitions_table(task, &rows);
     data::write_parquet(ctx.output("data")?, &t, &ctx.file_meta()).context("writing the transitions table")?;
@@ -125,7 +137,12 @@ pub(crate) mod tests {
     use std::collections::BTreeMap;
     use std::path::PathBuf;
 
-    pub(crate) fn ctx(dir: &std::path::Path, kind: &'static str, inputs: &[(&str, PathBuf)], outputs: &[&str]) -> StageCtx {
+    pub(crate) fn ctx(
+        dir: &std::path::Path,
+        kind: &'static str,
+        inputs: &[(&str, PathBuf)],
+        outputs: &[&str],
+    ) -> StageCtx {
         StageCtx {
             stage: kind.to_string(),
             kind,
@@ -152,7 +169,18 @@ pub(crate) mod tests {
         let path = c.output("data").unwrap();
         let df = data::read_table(path).unwrap();
         let names: Vec<String> = df.get_column_names().iter().map(|s| s.to_string()).collect();
-        for col in ["meta_rollout", "meta_k", "roll_rad", "phase_rad", "u_rad", "next_roll_rad", "next_phase_rad", "reward", "fell", "meta_missed"] {
+        for col in [
+            "meta_rollout",
+            "meta_k",
+            "roll_rad",
+            "phase_rad",
+            "u_rad",
+            "next_roll_rad",
+            "next_phase_rad",
+            "reward",
+            "fell",
+            "meta_missed",
+        ] {
             assert!(names.contains(&col.to_string()), "missing {col} in {names:?}");
         }
         let u = data::column_f64(&df, "u_rad", path).unwrap();

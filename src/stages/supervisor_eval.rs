@@ -109,8 +109,12 @@ pub fn classifier_policies(
     by_method
         .into_iter()
         .map(|(m, set)| {
-            let missing: Vec<String> =
-                set.iter().enumerate().filter(|(_, b)| b.is_none()).map(|(g, _)| format!("success_{}", gaits.gaits[g].name)).collect();
+            let missing: Vec<String> = set
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| b.is_none())
+                .map(|(g, _)| format!("success_{}", gaits.gaits[g].name))
+                .collect();
             if !missing.is_empty() {
                 bail!("models: the `{m}` classifiers lack {}", missing.join(", "));
             }
@@ -174,7 +178,12 @@ pub fn start_stance(gaits: &Arc<GaitSet>, dc: &DatasetConfig) -> anyhow::Result<
         .iter()
         .find(|t| t.side == Side::Right)
         .context("supervisor_eval: the walk produced no right touchdown after the warm-up")?;
-    Ok(Stance { body: td.body.shifted(-td.body.toe(Side::Right).0, 0.0), source: "walk".into(), gait: 0, steps_after_switch: 0 })
+    Ok(Stance {
+        body: td.body.shifted(-td.body.toe(Side::Right).0, 0.0),
+        source: "walk".into(),
+        gait: 0,
+        steps_after_switch: 0,
+    })
 }
 
 impl Stage for SupervisorEval {
@@ -195,10 +204,16 @@ impl Stage for SupervisorEval {
             return bad("courses", "courses and stairs must be at least 1".into());
         }
         if !(p.gap_min_m > 0.0 && p.gap_min_m <= p.gap_max_m) {
-            return bad("gap_min_m", format!("expected 0 < gap_min_m <= gap_max_m, got {} and {}", p.gap_min_m, p.gap_max_m));
+            return bad(
+                "gap_min_m",
+                format!("expected 0 < gap_min_m <= gap_max_m, got {} and {}", p.gap_min_m, p.gap_max_m),
+            );
         }
         if !(p.height_min_m >= 0.0 && p.height_min_m <= p.height_max_m) {
-            return bad("height_min_m", format!("expected 0 <= height_min_m <= height_max_m, got {} and {}", p.height_min_m, p.height_max_m));
+            return bad(
+                "height_min_m",
+                format!("expected 0 <= height_min_m <= height_max_m, got {} and {}", p.height_min_m, p.height_max_m),
+            );
         }
         if !(p.dt_s > 0.0 && p.dt_s <= 0.002) {
             return bad("dt_s", format!("expected 0 < dt_s <= 0.002 s, got {}", p.dt_s));
@@ -219,8 +234,9 @@ impl Stage for SupervisorEval {
 
         let reference = Reference::build(&gaits, &dc);
         let start = start_stance(&gaits, &dc)?;
-        let courses: Vec<_> =
-            (0..p.courses).map(|c| random_course(&cc, derive_seed(ctx.seed, &format!("supervisor_eval/course{c}")))).collect();
+        let courses: Vec<_> = (0..p.courses)
+            .map(|c| random_course(&cc, derive_seed(ctx.seed, &format!("supervisor_eval/course{c}"))))
+            .collect();
         let pb = ctx.progress((courses.len() * policies.len()) as u64, "courses");
         let inc = || pb.inc(1);
         let results = evaluate(&gaits, &reference, &dc, &cc, &start, &courses, &policies, &inc);

@@ -36,7 +36,10 @@ impl Stage for Synth {
         let y: Vec<f64> = x.iter().map(|x| 2.0 * x + 0.1 * (rng.random::<f64>() - 0.5)).collect();
         let t = Table::new().i64("row", "", (0..p.rows as i64).collect()).f64("x", "1", x.clone()).f64("y", "1", y);
         data::write_parquet(ctx.output("data")?, &t, &ctx.file_meta())?;
-        Ok(Metrics::from([("rows".into(), p.rows as f64), ("x_mean".into(), x.iter().sum::<f64>() / p.rows.max(1) as f64)]))
+        Ok(Metrics::from([
+            ("rows".into(), p.rows as f64),
+            ("x_mean".into(), x.iter().sum::<f64>() / p.rows.max(1) as f64),
+        ]))
     }
 }
 

@@ -197,12 +197,23 @@ pub fn touchdown(ep: &Episode, side: Side) -> Touchdown {
 
 /// A run of gait `g` on flat ground from the SIMBICON start state.
 pub fn start_episode(gaits: &Arc<GaitSet>, g: usize, dt: f64) -> Episode {
-    Episode::new(gaits.clone(), Terrain::flat(), &Coords::simbicon_start().to_body(), Fsm { gait: g, state: START_FSM_STATE })
-        .with_dt(dt)
+    Episode::new(
+        gaits.clone(),
+        Terrain::flat(),
+        &Coords::simbicon_start().to_body(),
+        Fsm { gait: g, state: START_FSM_STATE },
+    )
+    .with_dt(dt)
 }
 
 /// Touchdowns of gait `g`'s normal execution in [t0, t1].
-pub fn normal_touchdowns(gaits: &Arc<GaitSet>, g: usize, t0: f64, t1: f64, dt: f64) -> (Vec<Touchdown>, Option<FallReason>) {
+pub fn normal_touchdowns(
+    gaits: &Arc<GaitSet>,
+    g: usize,
+    t0: f64,
+    t1: f64,
+    dt: f64,
+) -> (Vec<Touchdown>, Option<FallReason>) {
     let mut ep = start_episode(gaits, g, dt);
     let mut out = Vec::new();
     let fall = run_with(&mut ep, t1, |_, td| {
@@ -283,7 +294,12 @@ pub fn stances(gaits: &Arc<GaitSet>, cfg: &DatasetConfig, seed: u64) -> Vec<Stan
                 let (tds, _) = normal_touchdowns(gaits, a, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
                 tds.iter()
                     .filter(|t| t.side == Side::Right)
-                    .map(|t| Stance { body: normalised(&t.body), source: names[a].to_string(), gait: a, steps_after_switch: 0 })
+                    .map(|t| Stance {
+                        body: normalised(&t.body),
+                        source: names[a].to_string(),
+                        gait: a,
+                        steps_after_switch: 0,
+                    })
                     .collect()
             }
             Some(b) => {
@@ -423,7 +439,8 @@ pub fn stair_trial(
     g: usize,
 ) -> TrialResult {
     let edge = body.toe(Side::Right).0 + delta;
-    let mut ep = Episode::new(gaits.clone(), Terrain::single(edge, h), body, Fsm { gait: g, state: 0 }).with_dt(cfg.dt_s);
+    let mut ep =
+        Episode::new(gaits.clone(), Terrain::single(edge, h), body, Fsm { gait: g, state: 0 }).with_dt(cfg.dt_s);
     trial(&mut ep, Some(edge), reference, cfg)
 }
 
@@ -448,7 +465,8 @@ mod tests {
                 if h == g {
                     continue;
                 }
-                let mean = reference.sets[h].iter().map(|r| reference.distance(g, r)).sum::<f64>() / reference.sets[h].len() as f64;
+                let mean = reference.sets[h].iter().map(|r| reference.distance(g, r)).sum::<f64>()
+                    / reference.sets[h].len() as f64;
                 assert!(mean > cfg.stable_threshold, "gait {h} is on average {mean} from gait {g}'s set");
             }
         }

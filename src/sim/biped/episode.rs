@@ -291,7 +291,12 @@ mod tests {
     use crate::sim::biped::model::Coords;
 
     fn start(gait: usize, state: u8) -> Episode {
-        Episode::new(Arc::new(GaitSet::builtin()), Terrain::flat(), &Coords::simbicon_start().to_body(), Fsm { gait, state })
+        Episode::new(
+            Arc::new(GaitSet::builtin()),
+            Terrain::flat(),
+            &Coords::simbicon_start().to_body(),
+            Fsm { gait, state },
+        )
     }
 
     #[test]

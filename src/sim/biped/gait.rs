@@ -69,8 +69,8 @@ pub struct GaitSet {
 impl GaitSet {
     /// Parses a gait file; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<GaitSet, BipedError> {
-        let f: GaitFile =
-            toml::from_str(text).map_err(|e| BipedError::GaitFile { path: origin.to_string(), message: e.to_string() })?;
+        let f: GaitFile = toml::from_str(text)
+            .map_err(|e| BipedError::GaitFile { path: origin.to_string(), message: e.to_string() })?;
         for g in &f.gait {
             if !(g.dt > 0.0 && g.dt.is_finite()) {
                 return Err(BipedError::GaitFile {

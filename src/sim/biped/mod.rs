@@ -38,6 +38,8 @@ pub enum BipedError {
     GaitFile { path: String, message: String },
     #[error("unknown gait `{name}` (known: {known})")]
     UnknownGait { name: String, known: String },
-    #[error("classifier for `{label}` needs feature `{feature}`, which the extended state does not have (it has: {known})")]
+    #[error(
+        "classifier for `{label}` needs feature `{feature}`, which the extended state does not have (it has: {known})"
+    )]
     UnknownFeature { label: String, feature: String, known: String },
 }

@@ -128,7 +128,14 @@ impl Coords {
         let (tq, tw) = self.torso;
         let set = |b: &mut BodyState, i: usize, joint: (f64, f64), jv: (f64, f64), a: f64, w: f64, com: (f64, f64)| {
             let r = rot(a, com);
-            b.links[i] = LinkState { x: joint.0 + r.0, y: joint.1 + r.1, angle: a, vx: jv.0 - w * r.1, vy: jv.1 + w * r.0, omega: w };
+            b.links[i] = LinkState {
+                x: joint.0 + r.0,
+                y: joint.1 + r.1,
+                angle: a,
+                vx: jv.0 - w * r.1,
+                vy: jv.1 + w * r.0,
+                omega: w,
+            };
         };
         set(&mut b, TORSO, self.hip, self.hip_v, tq, tw, TORSO_COM);
         for (side, k) in [(Side::Right, 0), (Side::Left, 3)] {

@@ -158,7 +158,14 @@ pub fn course_state(td: &Touchdown, terrain: &Terrain, cc: &CourseConfig) -> [f6
     extended_state(&td.body, td.ground_y, delta, h)
 }
 
-fn decide(ep: &Episode, td: &Touchdown, policy: &Policy, reference: &Reference, dc: &DatasetConfig, cc: &CourseConfig) -> usize {
+fn decide(
+    ep: &Episode,
+    td: &Touchdown,
+    policy: &Policy,
+    reference: &Reference,
+    dc: &DatasetConfig,
+    cc: &CourseConfig,
+) -> usize {
     match policy {
         Policy::Single(g) => *g,
         Policy::Classifiers(bound) => {
@@ -199,7 +206,8 @@ pub fn run_course(
     start: &Stance,
     policy: &Policy,
 ) -> CourseResult {
-    let mut ep = Episode::new(gaits.clone(), terrain.clone(), &start.body, Fsm { gait: start.gait, state: 0 }).with_dt(dc.dt_s);
+    let mut ep =
+        Episode::new(gaits.clone(), terrain.clone(), &start.body, Fsm { gait: start.gait, state: 0 }).with_dt(dc.dt_s);
     let td0 = Touchdown { time_s: 0.0, side: Side::Right, body: start.body, ground_y: 0.0 };
     let g0 = decide(&ep, &td0, policy, reference, dc, cc);
     ep.switch_gait(g0);

@@ -60,7 +60,12 @@ pub struct Objective {
 pub fn score(g: &Gait, obj: &Objective) -> f64 {
     let gaits = Arc::new(GaitSet { gaits: vec![g.clone()] });
     let terrain = Terrain::with_stairs(obj.stairs.clone());
-    let mut ep = Episode::new(gaits, terrain.clone(), &Coords::simbicon_start().to_body(), Fsm { gait: 0, state: START_FSM_STATE });
+    let mut ep = Episode::new(
+        gaits,
+        terrain.clone(),
+        &Coords::simbicon_start().to_body(),
+        Fsm { gait: 0, state: START_FSM_STATE },
+    );
     let t_speed = obj.seconds * 0.4;
     let mut x0 = None;
     let fall = run_with(&mut ep, obj.seconds, |e, _| {
@@ -119,7 +124,13 @@ pub fn to_toml(g: &Gait) -> String {
             p.cd, p.cv, p.torso, p.swing_hip, p.swing_knee, p.swing_ankle, p.stance_knee, p.stance_ankle
         )
     };
-    format!("[[gait]]\nname = \"{}\"\ndt = {:.3}\nstate0 = {}\nstate1 = {}\n", g.name, g.dt, sp(&g.state0), sp(&g.state1))
+    format!(
+        "[[gait]]\nname = \"{}\"\ndt = {:.3}\nstate0 = {}\nstate1 = {}\n",
+        g.name,
+        g.dt,
+        sp(&g.state0),
+        sp(&g.state1)
+    )
 }
 
 #[cfg(test)]
