@@ -101,7 +101,7 @@ pub struct Instance {
     pub name: String,
     /// The `[stages.NAME]` it came from.
     pub base: String,
-    pub kind: Box<dyn DynStage>,
+    pub kind: &'static dyn DynStage,
     pub params: BoundParams,
     /// Input name → upstream outputs, in the order written.
     pub inputs: BTreeMap<String, Vec<InputRef>>,
@@ -269,7 +269,7 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
                 Some(k) => err(spans.get(k).cloned(), format!("stage `{name}` ({kind_name}): {}", e.message)),
                 None => err(Some(st.kind.span()), format!("stage `{name}` ({kind_name}): {}", e.message)),
             })?;
-            let kind = stages::find(kind_name).expect("kind found above");
+            let kind: &'static dyn DynStage = proto.as_ref();
 
             // Inputs: names must be declared; required ones wired.
             let decls = kind.inputs();

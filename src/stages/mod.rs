@@ -162,8 +162,13 @@ pub fn kind<S: Stage>() -> Box<dyn DynStage> {
     Box::new(Kind::<S>(std::marker::PhantomData))
 }
 
-/// Every stage kind, in the order `pipeline stages` lists them.
-pub fn registry() -> Vec<Box<dyn DynStage>> {
+/// Every stage kind, in the order `pipeline stages` lists them (built once).
+pub fn registry() -> &'static [Box<dyn DynStage>] {
+    static KINDS: std::sync::OnceLock<Vec<Box<dyn DynStage>>> = std::sync::OnceLock::new();
+    KINDS.get_or_init(all_kinds)
+}
+
+fn all_kinds() -> Vec<Box<dyn DynStage>> {
     vec![
         // generic
         kind::<source::Source>(),
@@ -192,8 +197,8 @@ pub fn registry() -> Vec<Box<dyn DynStage>> {
 }
 
 /// Finds a kind by name.
-pub fn find(name: &str) -> Option<Box<dyn DynStage>> {
-    registry().into_iter().find(|k| k.kind() == name)
+pub fn find(name: &str) -> Option<&'static dyn DynStage> {
+    registry().iter().find(|k| k.kind() == name).map(|k| k.as_ref())
 }
 
 /// `pipeline stages`: every kind (or one) with inputs, outputs and parameters.

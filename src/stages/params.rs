@@ -23,7 +23,7 @@ pub struct ParamError {
     pub message: String,
 }
 
-/// A value given for one key, with the byte span it came from (if any).
+/// The values a pipeline file (plus `--set`) gives for one stage, key → TOML value.
 pub type RawParams = indexmap::IndexMap<String, toml::Value>;
 
 /// Implemented by [`stage_params!`]; stages never write this by hand.
