@@ -23,7 +23,7 @@ use super::ep::{ep_fit, ep_gradient, EpOptions};
 use super::kernel::{Inputs, Kernel};
 use super::laplace::{laplace_gradient, laplace_mode, laplace_predict_latent, NewtonOptions};
 use super::likelihood::Likelihood;
-use super::linalg::chol_in_place;
+use super::linalg::{b_matrix, chol_in_place};
 use super::optimise::{minimize, OptOptions, StopReason};
 use super::regression::FitReport;
 use super::{restart_starts, GpError, HyperBounds, Standardizer};
@@ -319,12 +319,7 @@ impl GpcModel {
 
     fn refactor(&mut self) -> Result<(), GpError> {
         let k = self.kernel.gram(&self.x_train);
-        let n = self.x_train.n;
-        let sw = &self.sqrt_w;
-        let mut b = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)] * sw[j]);
-        for i in 0..n {
-            b[(i, i)] += 1.0 + self.jitter;
-        }
+        let mut b = b_matrix(&k, &self.sqrt_w, self.jitter);
         chol_in_place(&mut b, "gpc model B")?;
         self.l = Some(b);
         Ok(())

@@ -32,7 +32,10 @@ use faer::Mat;
 
 use super::kernel::{Inputs, Kernel};
 use super::laplace::posterior_variance_diag;
-use super::linalg::{chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, par, solve_lower, solve_lower_t};
+use super::linalg::{
+    chol_in_place, dot, half_log_det, inverse_from_chol, inverse_from_chol_inverse, mat_t_vec, par, solve_lower,
+    solve_lower_t,
+};
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
 use super::GpError;
 
@@ -62,6 +65,8 @@ pub struct EpPosterior {
     /// chol(I + S̃½KS̃½) (+ jitter).
     pub l: Mat<f64>,
     pub jitter: f64,
+    /// L⁻¹ of the final sweep, kept for [`ep_gradient`] (empty when all sites are zero).
+    pub l_inv: Mat<f64>,
     pub sweeps: usize,
     pub converged: bool,
 }
@@ -69,51 +74,73 @@ pub struct EpPosterior {
 /// Σ's diagonal, μ, log Z and the factor for given sites.
 struct Marginals {
     l: Mat<f64>,
+    /// L⁻¹ (the gradient needs B⁻¹ = L⁻ᵀL⁻¹); empty for fresh sites.
+    l_inv: Mat<f64>,
     jitter: f64,
     sigma_diag: Vec<f64>,
     mu: Vec<f64>,
     log_z: f64,
 }
 
-fn marginals(k: &Mat<f64>, y: &[f64], tau: &[f64], nu: &[f64]) -> Result<Marginals, GpError> {
+/// Marginals for sites (τ̃, ν̃). `spare` are two n × n buffers from an
+/// earlier call to reuse for L and L⁻¹ (each sweep would otherwise allocate,
+/// and page-fault in, 2n² fresh values).
+fn marginals(
+    k: &Mat<f64>,
+    y: &[f64],
+    tau: &[f64],
+    nu: &[f64],
+    spare: Option<(Mat<f64>, Mat<f64>)>,
+) -> Result<Marginals, GpError> {
     let n = y.len();
     let sw: Vec<f64> = tau.iter().map(|t| t.max(0.0).sqrt()).collect();
     let fresh = tau.iter().all(|t| *t == 0.0);
-    let (l, jitter) = if fresh {
-        (Mat::<f64>::identity(n, n), 0.0)
-    } else {
-        let mut l = Mat::<f64>::from_fn(n, n, |i, j| sw[i] * k[(i, j)] * sw[j]);
-        for i in 0..n {
-            l[(i, i)] += 1.0;
-        }
-        let jitter = chol_in_place(&mut l, "ep B = I + S½KS½")?;
-        (l, jitter)
-    };
     let knu = mat_t_vec(k.as_ref(), nu);
-    let (sigma_diag, mu) = if fresh {
-        // Fresh sites: Σ = K, no solve needed.
-        ((0..n).map(|j| k[(j, j)]).collect::<Vec<f64>>(), knu)
-    } else {
-        // diag Σ from diag(B⁻¹) = squared column norms of L⁻¹ (one triangular
-        // inverse, n³/3), with exact column solves where that is imprecise.
-        let mut linv = Mat::<f64>::zeros(n, n);
-        faer::linalg::triangular_inverse::invert_lower_triangular(linv.as_mut(), l.as_ref(), par());
-        let binv_diag: Vec<f64> = (0..n)
-            .map(|i| {
-                let c = &linv.col_as_slice(i)[i..];
-                dot(c, c)
-            })
-            .collect();
-        drop(linv);
-        let sigma_diag = posterior_variance_diag(k, &sw, &l, &binv_diag);
-        // μ = Σν̃ = Kν̃ − K S½ B⁻¹ S½ K ν̃.
-        let mut c: Vec<f64> = (0..n).map(|i| sw[i] * knu[i]).collect();
-        solve_lower(&l, &mut c);
-        solve_lower_t(&l, &mut c);
-        let sc: Vec<f64> = (0..n).map(|i| sw[i] * c[i]).collect();
-        let ksc = mat_t_vec(k.as_ref(), &sc);
-        (sigma_diag, (0..n).map(|i| knu[i] - ksc[i]).collect())
+    if fresh {
+        // Fresh sites: B = I, Σ = K, μ = Kν̃; no factorisation needed.
+        let sigma_diag: Vec<f64> = (0..n).map(|j| k[(j, j)]).collect();
+        let l = Mat::<f64>::identity(n, n);
+        return finish(y, tau, nu, l, Mat::new(), 0.0, sigma_diag, knu);
+    }
+    let (mut l, mut l_inv) = match spare {
+        Some((a, b)) if a.nrows() == n && b.nrows() == n => (a, b),
+        _ => (Mat::<f64>::zeros(n, n), Mat::<f64>::zeros(n, n)),
     };
+    super::linalg::fill_b_matrix(&mut l, k, &sw, 0.0);
+    let jitter = chol_in_place(&mut l, "ep B = I + S½KS½")?;
+    // diag Σ from diag(B⁻¹) = squared column norms of L⁻¹ (one triangular
+    // inverse, n³/3), with exact column solves where that is imprecise.
+    faer::linalg::triangular_inverse::invert_lower_triangular(l_inv.as_mut(), l.as_ref(), par());
+    let binv_diag: Vec<f64> = (0..n)
+        .map(|i| {
+            let c = &l_inv.col_as_slice(i)[i..];
+            dot(c, c)
+        })
+        .collect();
+    let sigma_diag = posterior_variance_diag(k, &sw, &l, &binv_diag);
+    // μ = Σν̃ = Kν̃ − K S½ B⁻¹ S½ K ν̃.
+    let mut c: Vec<f64> = (0..n).map(|i| sw[i] * knu[i]).collect();
+    solve_lower(&l, &mut c);
+    solve_lower_t(&l, &mut c);
+    let sc: Vec<f64> = (0..n).map(|i| sw[i] * c[i]).collect();
+    let ksc = mat_t_vec(k.as_ref(), &sc);
+    let mu = (0..n).map(|i| knu[i] - ksc[i]).collect();
+    finish(y, tau, nu, l, l_inv, jitter, sigma_diag, mu)
+}
+
+/// log Z from the marginals, and the checks on the cavities.
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    y: &[f64],
+    tau: &[f64],
+    nu: &[f64],
+    l: Mat<f64>,
+    l_inv: Mat<f64>,
+    jitter: f64,
+    sigma_diag: Vec<f64>,
+    mu: Vec<f64>,
+) -> Result<Marginals, GpError> {
+    let n = y.len();
     // −log Z as in GPML's infEP (zero prior mean).
     let mut nlz = half_log_det(&l) - 0.5 * dot(nu, &mu);
     for i in 0..n {
@@ -132,7 +159,7 @@ fn marginals(k: &Mat<f64>, y: &[f64], tau: &[f64], nu: &[f64]) -> Result<Margina
     if !nlz.is_finite() {
         return Err(GpError::NonFinite { what: "ep log marginal likelihood".into() });
     }
-    Ok(Marginals { l, jitter, sigma_diag, mu, log_z: -nlz })
+    Ok(Marginals { l, l_inv, jitter, sigma_diag, mu, log_z: -nlz })
 }
 
 /// Runs EP to convergence on the Gram matrix `k` (full storage).
@@ -145,9 +172,10 @@ pub fn ep_fit(
     let n = y.len();
     let mut tau = vec![0.0; n];
     let mut nu = vec![0.0; n];
-    let mut m = marginals(k, y, &tau, &nu)?;
+    let mut m = marginals(k, y, &tau, &nu, None)?;
+    let mut spare = None;
     if let Some((wt, wn)) = warm {
-        if let Ok(mw) = marginals(k, y, wt, wn) {
+        if let Ok(mw) = marginals(k, y, wt, wn, None) {
             if mw.log_z > m.log_z {
                 tau = wt.to_vec();
                 nu = wn.to_vec();
@@ -190,11 +218,12 @@ pub fn ep_fit(
                     .max((new_nu[i] - nu[i]).abs() / (1.0 + nu[i].abs()))
             })
             .fold(0.0f64, f64::max);
-        match marginals(k, y, &new_tau, &new_nu) {
+        match marginals(k, y, &new_tau, &new_nu, spare.take()) {
             Ok(mn) => {
                 tau = new_tau;
                 nu = new_nu;
-                m = mn;
+                let old = std::mem::replace(&mut m, mn);
+                spare = Some((old.l, old.l_inv));
             }
             Err(_) => {
                 // The joint step broke positivity: shrink it and retry from the same sites.
@@ -220,14 +249,25 @@ pub fn ep_fit(
     solve_lower(&m.l, &mut c);
     solve_lower_t(&m.l, &mut c);
     let b: Vec<f64> = (0..n).map(|i| nu[i] - sqrt_tau[i] * c[i]).collect();
-    Ok(EpPosterior { log_z: m.log_z, tau, nu, sqrt_tau, b, l: m.l, jitter: m.jitter, sweeps, converged })
+    Ok(EpPosterior {
+        log_z: m.log_z,
+        tau,
+        nu,
+        sqrt_tau,
+        b,
+        l: m.l,
+        l_inv: m.l_inv,
+        jitter: m.jitter,
+        sweeps,
+        converged,
+    })
 }
 
 /// ∂ log Z_EP/∂θ (Alg. 5.2) at converged sites.
 pub fn ep_gradient(kernel: &Kernel, x: &Inputs, post: &EpPosterior) -> Vec<f64> {
     let n = x.n;
     let sw = &post.sqrt_tau;
-    let mut r = inverse_from_chol(&post.l);
+    let mut r = if post.l_inv.nrows() == n { inverse_from_chol_inverse(&post.l_inv) } else { inverse_from_chol(&post.l) };
     for j in 0..n {
         for i in 0..n {
             r[(i, j)] *= sw[i] * sw[j];

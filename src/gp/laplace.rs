@@ -22,7 +22,7 @@ use faer::Mat;
 
 use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
-use super::linalg::{chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_t};
+use super::linalg::{b_matrix, chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_t};
 use super::GpError;
 
 /// Mode-finding controls.
@@ -60,11 +60,7 @@ fn psi(a: &[f64], f: &[f64], y: &[f64], lik: Likelihood) -> f64 {
 
 /// B = I + W½ K W½ factored in place; returns (L, jitter).
 fn factor_b(k: &Mat<f64>, sqrt_w: &[f64]) -> Result<(Mat<f64>, f64), GpError> {
-    let n = k.nrows();
-    let mut b = Mat::<f64>::from_fn(n, n, |i, j| sqrt_w[i] * k[(i, j)] * sqrt_w[j]);
-    for i in 0..n {
-        b[(i, i)] += 1.0;
-    }
+    let mut b = b_matrix(k, sqrt_w, 0.0);
     let jitter = chol_in_place(&mut b, "laplace B = I + W½KW½")?;
     Ok((b, jitter))
 }

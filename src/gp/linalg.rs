@@ -45,7 +45,11 @@ pub fn chol_in_place(a: &mut Mat<f64>, what: &'static str) -> Result<f64, GpErro
     for (attempt, rel) in JITTER.iter().enumerate() {
         let jitter = rel * scale.abs().max(f64::MIN_POSITIVE);
         if attempt == 0 {
-            saved = Some((0..n).flat_map(|j| a.col_as_slice(j)[j..].to_vec()).collect());
+            let mut sv = Vec::with_capacity(n * (n + 1) / 2);
+            for j in 0..n {
+                sv.extend_from_slice(&a.col_as_slice(j)[j..]);
+            }
+            saved = Some(sv);
         } else if let Some(sv) = &saved {
             let mut off = 0;
             for j in 0..n {
@@ -66,6 +70,29 @@ pub fn chol_in_place(a: &mut Mat<f64>, what: &'static str) -> Result<f64, GpErro
         }
     }
     Err(GpError::NotPositiveDefinite { what, jitter: JITTER[JITTER.len() - 1] * scale })
+}
+
+/// B = I + S K S (S = diag `s`) plus `extra` on the diagonal, into `out`:
+/// the lower triangle only, which is all [`chol_in_place`] reads (it zeroes
+/// the strict upper triangle itself). `out` may be a reused buffer.
+pub fn fill_b_matrix(out: &mut Mat<f64>, k: &Mat<f64>, s: &[f64], extra: f64) {
+    let n = s.len();
+    debug_assert!(out.nrows() == n && out.ncols() == n && k.nrows() == n);
+    for j in 0..n {
+        let (kc, sj) = (k.col_as_slice(j), s[j]);
+        let oc = out.col_as_slice_mut(j);
+        for i in j..n {
+            oc[i] = s[i] * kc[i] * sj;
+        }
+        oc[j] += 1.0 + extra;
+    }
+}
+
+/// [`fill_b_matrix`] into a new matrix.
+pub fn b_matrix(k: &Mat<f64>, s: &[f64], extra: f64) -> Mat<f64> {
+    let mut b = Mat::<f64>::zeros(s.len(), s.len());
+    fill_b_matrix(&mut b, k, s, extra);
+    b
 }
 
 /// Σ ln L_ii (half the log-determinant).
@@ -112,6 +139,27 @@ pub fn inverse_from_chol(l: &Mat<f64>) -> Mat<f64> {
     let mut out = Mat::<f64>::zeros(n, n);
     let mut mem = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, p));
     llt::inverse::inverse(out.as_mut(), l.as_ref(), p, MemStack::new(&mut mem));
+    symmetrize_from_lower(&mut out);
+    out
+}
+
+/// (L Lᵀ)⁻¹ = L⁻ᵀ L⁻¹ from an already computed L⁻¹ (lower triangular), as
+/// the second half of [`inverse_from_chol`]; full storage.
+pub fn inverse_from_chol_inverse(l_inv: &Mat<f64>) -> Mat<f64> {
+    use faer::linalg::matmul::triangular::{matmul, BlockStructure};
+    let n = l_inv.nrows();
+    let mut out = Mat::<f64>::zeros(n, n);
+    matmul(
+        out.as_mut(),
+        BlockStructure::TriangularLower,
+        faer::Accum::Replace,
+        l_inv.as_ref().transpose(),
+        BlockStructure::TriangularUpper,
+        l_inv.as_ref(),
+        BlockStructure::TriangularLower,
+        1.0,
+        par(),
+    );
     symmetrize_from_lower(&mut out);
     out
 }
