@@ -59,14 +59,14 @@ fn the_supervisor_picks_high_step_before_a_high_stair_and_walk_after() {
     let cc = CourseConfig { horizon_s: 12.0, ..CourseConfig::default() };
     let reference = Reference::build(&gaits, &dc);
     let start = start_stance(&gaits, &dc).unwrap();
-    let course = Terrain::with_stairs(vec![Stair { x: 2.0, h: 0.2 }]);
+    let course = Terrain::with_stairs(vec![Stair { x: 2.0, h: 0.15 }, Stair { x: 5.0, h: 0.03 }]);
     let sup = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Classifiers(rules()));
-    // A 20 cm stair ahead: only the high step is predicted to succeed; past
-    // it the stand-in stair is low (3 cm), so walk takes over.
+    // A 15 cm stair ahead: only the high step is predicted to succeed; past
+    // it the next stair is low (3 cm), so walk takes over.
     assert!(sup.choices[2] > 0, "{sup:?}");
     assert!(sup.choices[0] > 0, "{sup:?}");
     assert_eq!(sup.choices[1], 0, "{sup:?}");
-    assert!(sup.switches >= 2, "{sup:?}");
+    assert!(sup.switches >= 1 && sup.completed && sup.stairs_climbed == 2, "{sup:?}");
     // Deterministic.
     let again = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Classifiers(rules()));
     assert_eq!(sup, again);

@@ -189,7 +189,7 @@ pub fn feature_unit(name: &str) -> &'static str {
 
 impl Stage for StairsDataset {
     const KIND: &'static str = "stairs_dataset";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str =
         "Bip7 stair dataset (seed §4): extended states at right touchdown, labelled per controller (climbed and stable)";
     type Params = StairsParams;

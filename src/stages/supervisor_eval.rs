@@ -188,7 +188,7 @@ pub fn start_stance(gaits: &Arc<GaitSet>, dc: &DatasetConfig) -> anyhow::Result<
 
 impl Stage for SupervisorEval {
     const KIND: &'static str = "supervisor_eval";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str =
         "random stair courses under single controllers, the EP and Laplace supervisors and an oracle (seed §2.2)";
     type Params = SupervisorParams;

@@ -186,7 +186,7 @@ mod tests {
     fn bad_gait_file_names_the_problem() {
         let e = GaitSet::parse("[[gait]]\nname = \"x\"\ndt = -1\n", "g.toml").unwrap_err().to_string();
         assert!(e.contains("g.toml"), "{e}");
-        let bad = GAITS_TOML.replace("dt = 0.238", "dt = -0.1");
+        let bad = GAITS_TOML.replace("dt = 0.258", "dt = -0.1");
         let e = GaitSet::parse(&bad, "g.toml").unwrap_err().to_string();
         assert!(e.contains("walk") && e.contains("dt"), "{e}");
     }

@@ -9,10 +9,12 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
-use super::dataset::{run_with, START_FSM_STATE};
+use super::dataset::{
+    descriptor, normal_touchdowns, run_with, stair_trial, DatasetConfig, Reason, Reference, START_FSM_STATE,
+};
 use super::episode::Episode;
 use super::gait::{Gait, GaitSet, StateParams};
-use super::model::Coords;
+use super::model::{BodyState, Coords, Side};
 use super::terrain::{Stair, Terrain};
 use super::Fsm;
 
@@ -116,6 +118,107 @@ pub fn tune(start: &Gait, obj: &Objective, iterations: usize, lambda: usize, sig
     (best, best_s)
 }
 
+/// A mini stair dataset to tune a gait's robustness on: the same trial and
+/// success rule as `stairs_dataset`, on a few stances, distances and heights.
+#[derive(Debug, Clone)]
+pub struct StairObjective {
+    /// Gait set the candidate replaces gait `g` in (the others give stances).
+    pub gaits: GaitSet,
+    pub g: usize,
+    /// Stances from the other gaits' normal execution (fixed while tuning).
+    pub fixed_stances: Vec<BodyState>,
+    /// Right touchdowns of the candidate's own normal execution to use.
+    pub own_stances: usize,
+    pub distances: Vec<f64>,
+    pub heights: Vec<f64>,
+    /// Flat-ground speed band (m/s) over 10–30 s; outside it costs score.
+    pub speed_band: (f64, f64),
+}
+
+impl StairObjective {
+    /// `per_gait` stances from each other gait's normal execution at 10–20 s.
+    pub fn new(gaits: GaitSet, g: usize, per_gait: usize, distances: Vec<f64>, heights: Vec<f64>) -> StairObjective {
+        let set = Arc::new(gaits.clone());
+        let cfg = DatasetConfig::default();
+        let mut fixed_stances = Vec::new();
+        for other in (0..gaits.gaits.len()).filter(|&o| o != g) {
+            let (tds, _) = normal_touchdowns(&set, other, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
+            let right: Vec<_> = tds.iter().filter(|t| t.side == Side::Right).collect();
+            for k in 0..per_gait.min(right.len()) {
+                let b = right[k * right.len() / per_gait].body;
+                fixed_stances.push(b.shifted(-b.toe(Side::Right).0, 0.0));
+            }
+        }
+        StairObjective { gaits, g, fixed_stances, own_stances: 4, distances, heights, speed_band: (1.35, 1.65) }
+    }
+
+    /// Score: 100 × stair success fraction, plus up to 30 for 30 s of flat
+    /// walking, minus 20 per m/s outside the speed band.
+    pub fn score(&self, cand: &Gait) -> f64 {
+        let mut set = self.gaits.clone();
+        set.gaits[self.g] = cand.clone();
+        let set = Arc::new(set);
+        let cfg = DatasetConfig::default();
+        let (tds, fall) = normal_touchdowns(&set, self.g, cfg.warmup_s, 30.0, cfg.dt_s);
+        let survived = tds.last().map_or(0.0, |t| t.time_s);
+        if fall.is_some() || tds.len() < 10 {
+            return survived;
+        }
+        let (first, last) = (tds.first().unwrap(), tds.last().unwrap());
+        let v = (last.body.hip().0 .0 - first.body.hip().0 .0) / (last.time_s - first.time_s);
+        let off = (self.speed_band.0 - v).max(v - self.speed_band.1).max(0.0);
+        let window: Vec<_> = tds.iter().filter(|t| t.time_s <= cfg.warmup_s + cfg.sample_s).collect();
+        let mut reference = Reference { sets: vec![Vec::new(); set.gaits.len()] };
+        reference.sets[self.g] = window.iter().map(|t| descriptor(&t.body, t.ground_y)).collect();
+        let right: Vec<_> = window.iter().filter(|t| t.side == Side::Right).collect();
+        let mut stances = self.fixed_stances.clone();
+        for k in 0..self.own_stances.min(right.len()) {
+            let b = right[k * right.len() / self.own_stances].body;
+            stances.push(b.shifted(-b.toe(Side::Right).0, 0.0));
+        }
+        let trials: Vec<(usize, f64, f64)> = (0..stances.len())
+            .flat_map(|s| self.distances.iter().flat_map(move |&d| self.heights.iter().map(move |&h| (s, d, h))))
+            .collect();
+        let ok = trials
+            .iter()
+            .filter(|&&(s, d, h)| stair_trial(&set, &reference, &cfg, &stances[s], d, h, self.g).reason == Reason::Success)
+            .count();
+        100.0 * ok as f64 / trials.len() as f64 + 30.0 - 20.0 * off
+    }
+}
+
+/// (1+λ) search on a [`StairObjective`] (same mutation as [`tune`]).
+pub fn tune_on_stairs(obj: &StairObjective, iterations: usize, lambda: usize, sigma: f64, seed: u64) -> (Gait, f64) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, 1.0).expect("unit normal");
+    let start = &obj.gaits.gaits[obj.g];
+    let mut best = start.clone();
+    let mut best_s = obj.score(&best);
+    eprintln!("start score {best_s:.2}");
+    for it in 0..iterations {
+        let base = to_vec(&best);
+        let mutants: Vec<Gait> = (0..lambda)
+            .map(|_| {
+                let v: Vec<f64> = base
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &x)| x + normal.sample(&mut rng) * if i == 0 { sigma * 0.2 } else { sigma })
+                    .collect();
+                from_vec(&start.name, &v)
+            })
+            .collect();
+        let scores: Vec<f64> = mutants.par_iter().map(|m| obj.score(m)).collect();
+        for (m, s) in mutants.into_iter().zip(scores) {
+            if s >= best_s {
+                best = m;
+                best_s = s;
+            }
+        }
+        eprintln!("iteration {it}: best {best_s:.2}");
+    }
+    (best, best_s)
+}
+
 /// TOML rows for a gait file.
 pub fn to_toml(g: &Gait) -> String {
     let sp = |p: &StateParams| {
@@ -166,6 +269,23 @@ mod tests {
             },
         };
         let (best, s) = tune(g, &obj, iters, 4, 0.03, 2008);
+        eprintln!("score {s:.3}\n{}", to_toml(&best));
+    }
+
+    /// Re-tunes a gait for stair robustness on a mini stair dataset (slow:
+    /// `TUNE=walk ITERS=60 cargo test --release --lib tune_on_stair_set -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn tune_on_stair_set() {
+        let which = std::env::var("TUNE").unwrap_or_else(|_| "walk".into());
+        let iters: usize = std::env::var("ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+        let gs = GaitSet::builtin();
+        let g = gs.index(&which).unwrap();
+        let mut obj = StairObjective::new(gs, g, 2, vec![0.2, 0.6, 1.0, 1.4, 1.8], vec![0.03, 0.06, 0.09, 0.12]);
+        if which != "walk" {
+            obj.speed_band = if which == "slow_walk" { (0.85, 1.15) } else { (0.6, 1.6) };
+        }
+        let (best, s) = tune_on_stairs(&obj, iters, 4, 0.02, 2026);
         eprintln!("score {s:.3}\n{}", to_toml(&best));
     }
 }
