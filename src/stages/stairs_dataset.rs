@@ -92,8 +92,10 @@ impl Prepared {
     pub fn new(p: &StairsParams, base_seed: u64) -> Prepared {
         let gaits = Arc::new(GaitSet::builtin());
         let cfg = p.config();
-        let reference = Reference::build(&gaits, &cfg);
-        let stances = ds::stances(&gaits, &cfg, crate::pipeline::context::derive_seed(base_seed, STANCE_STREAM));
+        let sources = ds::sample_sources(&gaits, &cfg);
+        let reference = Reference::from_normal(&sources.normal);
+        let stances =
+            ds::pick_stances(sources.pools, &cfg, crate::pipeline::context::derive_seed(base_seed, STANCE_STREAM));
         Prepared { gaits, cfg, reference, stances }
     }
 

@@ -50,6 +50,8 @@ crate::stage_params! {
         climb_margin_m: f64 = 0.3, unit "m";
         /// Stable-gait distance threshold used by the oracle (as in stairs_dataset).
         stable_threshold: f64 = 3.0, unit "mixed";
+        /// A classifier predicts success when its probability exceeds this (the seed's rule: 0.5).
+        threshold: f64 = 0.5, unit "probability";
     }
 }
 
@@ -165,6 +167,7 @@ impl SupervisorParams {
             gap_max_m: self.gap_max_m,
             horizon_s: self.horizon_s,
             finish_margin_m: self.finish_margin_m,
+            threshold: self.threshold,
             ..CourseConfig::default()
         };
         (dc, cc)
@@ -188,7 +191,7 @@ pub fn start_stance(gaits: &Arc<GaitSet>, dc: &DatasetConfig) -> anyhow::Result<
 
 impl Stage for SupervisorEval {
     const KIND: &'static str = "supervisor_eval";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     const DOC: &'static str =
         "random stair courses under single controllers, the EP and Laplace supervisors and an oracle (seed §2.2)";
     type Params = SupervisorParams;
@@ -214,6 +217,9 @@ impl Stage for SupervisorEval {
                 "height_min_m",
                 format!("expected 0 <= height_min_m <= height_max_m, got {} and {}", p.height_min_m, p.height_max_m),
             );
+        }
+        if !(p.threshold > 0.0 && p.threshold < 1.0) {
+            return bad("threshold", format!("expected a probability in (0, 1), got {}", p.threshold));
         }
         if !(p.dt_s > 0.0 && p.dt_s <= 0.002) {
             return bad("dt_s", format!("expected 0 < dt_s <= 0.002 s, got {}", p.dt_s));

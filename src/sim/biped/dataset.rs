@@ -234,14 +234,16 @@ pub struct Reference {
 impl Reference {
     pub fn build(gaits: &Arc<GaitSet>, cfg: &DatasetConfig) -> Reference {
         use rayon::prelude::*;
-        let sets = (0..gaits.gaits.len())
+        let normal: Vec<Vec<Touchdown>> = (0..gaits.gaits.len())
             .into_par_iter()
-            .map(|g| {
-                let (tds, _) = normal_touchdowns(gaits, g, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
-                tds.iter().map(|t| descriptor(&t.body, t.ground_y)).collect()
-            })
+            .map(|g| normal_touchdowns(gaits, g, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s).0)
             .collect();
-        Reference { sets }
+        Reference::from_normal(&normal)
+    }
+
+    /// From each gait's touchdowns in the sampling window (see [`sample_sources`]).
+    pub fn from_normal(normal: &[Vec<Touchdown>]) -> Reference {
+        Reference { sets: normal.iter().map(|tds| tds.iter().map(|t| descriptor(&t.body, t.ground_y)).collect()).collect() }
     }
 
     /// L2 distance from `d` to the nearest member of gait `g`'s set (∞ if empty).
@@ -270,14 +272,21 @@ fn normalised(b: &BodyState) -> BodyState {
     b.shifted(-b.toe(Side::Right).0, 0.0)
 }
 
-/// The stance pool: per source (each gait's normal execution, then each
-/// ordered switch a→b made at a right touchdown after `warmup_s`), the right
-/// touchdowns, and `cfg.stances` of them picked round-robin over sources
-/// with a seeded generator. A function of (gaits, cfg, seed) alone.
-pub fn stances(gaits: &Arc<GaitSet>, cfg: &DatasetConfig, seed: u64) -> Vec<Stance> {
+/// What the stance sampler and the stable-gait sets are drawn from: each
+/// gait's normal-execution touchdowns in [`DatasetConfig::warmup_s`],
+/// `warmup_s + sample_s`] (one run per gait, shared by both), and per
+/// ordered switch a→b made at a right touchdown after `warmup_s`, the first
+/// `switch_steps` right touchdowns after it. All 3 + 6 runs go in one
+/// parallel batch.
+pub struct Sources {
+    pub normal: Vec<Vec<Touchdown>>,
+    /// Stance pools: the normal runs' right touchdowns, then the switches.
+    pub pools: Vec<Vec<Stance>>,
+}
+
+pub fn sample_sources(gaits: &Arc<GaitSet>, cfg: &DatasetConfig) -> Sources {
     let n = gaits.gaits.len();
     let names: Vec<&str> = gaits.gaits.iter().map(|g| g.name.as_str()).collect();
-    // Sources: each gait's normal execution, then each ordered switch a→b.
     let mut sources: Vec<(usize, Option<usize>)> = (0..n).map(|g| (g, None)).collect();
     for a in 0..n {
         for b in 0..n {
@@ -287,12 +296,13 @@ pub fn stances(gaits: &Arc<GaitSet>, cfg: &DatasetConfig, seed: u64) -> Vec<Stan
         }
     }
     use rayon::prelude::*;
-    let mut pools: Vec<Vec<Stance>> = sources
+    let runs: Vec<(Vec<Touchdown>, Vec<Stance>)> = sources
         .par_iter()
         .map(|&(a, to)| match to {
             None => {
                 let (tds, _) = normal_touchdowns(gaits, a, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
-                tds.iter()
+                let pool = tds
+                    .iter()
                     .filter(|t| t.side == Side::Right)
                     .map(|t| Stance {
                         body: normalised(&t.body),
@@ -300,7 +310,8 @@ pub fn stances(gaits: &Arc<GaitSet>, cfg: &DatasetConfig, seed: u64) -> Vec<Stan
                         gait: a,
                         steps_after_switch: 0,
                     })
-                    .collect()
+                    .collect();
+                (tds, pool)
             }
             Some(b) => {
                 let mut ep = start_episode(gaits, a, cfg.dt_s);
@@ -326,10 +337,23 @@ pub fn stances(gaits: &Arc<GaitSet>, cfg: &DatasetConfig, seed: u64) -> Vec<Stan
                     }
                     None
                 });
-                pool
+                (Vec::new(), pool)
             }
         })
         .collect();
+    let (normal, pools): (Vec<_>, Vec<_>) = runs.into_iter().unzip();
+    Sources { normal: normal.into_iter().take(n).collect(), pools }
+}
+
+/// The stance pool of [`sample_sources`]: `cfg.stances` stances picked
+/// round-robin over the sources with a seeded generator. A function of
+/// (gaits, cfg, seed) alone.
+pub fn stances(gaits: &Arc<GaitSet>, cfg: &DatasetConfig, seed: u64) -> Vec<Stance> {
+    pick_stances(sample_sources(gaits, cfg).pools, cfg, seed)
+}
+
+/// Round-robin over `pools`, a seeded random member of each in turn.
+pub fn pick_stances(mut pools: Vec<Vec<Stance>>, cfg: &DatasetConfig, seed: u64) -> Vec<Stance> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::with_capacity(cfg.stances);
     let mut src = 0;

@@ -1,13 +1,15 @@
 //! The supervisor of seed §2.2: at every touchdown it picks the controller
 //! for the next steps. Policies: one controller alone; classifiers (the
 //! seed's rule: priority walk > slow walk > high step among controllers
-//! predicted to succeed with p > 0.5, else the most probable); and an oracle
+//! predicted to succeed, p > `threshold` (0.5), else the most probable); and an oracle
 //! that clones the episode, simulates each controller ahead with the
 //! dataset's success test and takes the first by priority that succeeds.
 //!
 //! Left touchdowns are mirrored to right ones before asking a classifier
 //! (seed §4: the gaits are symmetric). When no stair lies ahead, a far, low
 //! stair (`no_stair_distance_m`, `no_stair_height_m`) stands in for it.
+//! Classifiers are asked only at touchdowns like the dataset's stances
+//! (see [`course_state`]); in between, the current controller carries on.
 
 use std::sync::Arc;
 
@@ -64,9 +66,10 @@ impl Bound {
 }
 
 /// The seed's choice rule: the first controller (priority order) with
-/// p > 0.5, else the most probable (ties to the higher priority).
-pub fn choose(p: &[f64]) -> usize {
-    if let Some(i) = p.iter().position(|&q| q > 0.5) {
+/// p > `threshold` (0.5 in the seed), else the most probable (ties to the
+/// higher priority).
+pub fn choose(p: &[f64], threshold: f64) -> usize {
+    if let Some(i) = p.iter().position(|&q| q > threshold) {
         return i;
     }
     let mut best = 0;
@@ -100,6 +103,8 @@ pub struct CourseConfig {
     pub finish_margin_m: f64,
     pub no_stair_distance_m: f64,
     pub no_stair_height_m: f64,
+    /// "Predicted to succeed" means p > threshold.
+    pub threshold: f64,
 }
 
 impl Default for CourseConfig {
@@ -114,6 +119,7 @@ impl Default for CourseConfig {
             finish_margin_m: 1.0,
             no_stair_distance_m: 2.5,
             no_stair_height_m: 0.03,
+            threshold: 0.5,
         }
     }
 }
@@ -147,15 +153,24 @@ pub struct CourseResult {
     pub choices: [usize; 3],
 }
 
-/// The extended state at a touchdown on a course (mirrored to the right foot).
-pub fn course_state(td: &Touchdown, terrain: &Terrain, cc: &CourseConfig) -> [f64; 19] {
+/// The extended state at a touchdown on a course (mirrored to the right
+/// foot), or `None` when the touchdown lies outside the states the
+/// classifiers were trained on, so the supervisor keeps its controller:
+/// mid-climb (the stair not yet climbed by the dataset's rule, hip
+/// `climb_margin_m` past the edge, has its edge behind the stance toe) or a
+/// stair closer than `distance_min_m`. A stair beyond `distance_max_m` is
+/// queried at `distance_max_m` (the edge of the training grid; the
+/// classifiers' 5 s horizon reaches that far at walking speed).
+pub fn course_state(td: &Touchdown, terrain: &Terrain, dc: &DatasetConfig, cc: &CourseConfig) -> Option<[f64; 19]> {
     // `td.body` is in the real x frame (mirroring swaps legs only).
     let toe = td.body.toe(Side::Right).0;
-    let (delta, h) = match terrain.next_stair(toe) {
-        Some(i) => (terrain.stairs[i].x - toe, terrain.stairs[i].h),
+    let hip = td.body.hip().0 .0;
+    let (delta, h) = match terrain.stairs.iter().find(|s| hip <= s.x + dc.climb_margin_m) {
+        Some(s) if s.x - toe < dc.distance_min_m => return None,
+        Some(s) => ((s.x - toe).min(dc.distance_max_m), s.h),
         None => (cc.no_stair_distance_m, cc.no_stair_height_m),
     };
-    extended_state(&td.body, td.ground_y, delta, h)
+    Some(extended_state(&td.body, td.ground_y, delta, h))
 }
 
 fn decide(
@@ -168,11 +183,10 @@ fn decide(
 ) -> usize {
     match policy {
         Policy::Single(g) => *g,
-        Policy::Classifiers(bound) => {
-            let x = course_state(td, &ep.terrain, cc);
-            let p: Vec<f64> = bound.iter().map(|b| b.p(&x)).collect();
-            choose(&p)
-        }
+        Policy::Classifiers(bound) => match course_state(td, &ep.terrain, dc, cc) {
+            Some(x) => choose(&bound.iter().map(|b| b.p(&x)).collect::<Vec<f64>>(), cc.threshold),
+            None => ep.fsm.gait,
+        },
         Policy::Oracle => {
             let toe = td.body.toe(Side::Right).0;
             let edge = ep.terrain.next_stair(toe).map(|i| ep.terrain.stairs[i].x);
@@ -261,11 +275,12 @@ mod tests {
 
     #[test]
     fn choice_follows_priority_then_probability() {
-        assert_eq!(choose(&[0.9, 0.9, 0.9]), 0);
-        assert_eq!(choose(&[0.2, 0.6, 0.9]), 1);
-        assert_eq!(choose(&[0.2, 0.4, 0.9]), 2);
-        assert_eq!(choose(&[0.2, 0.4, 0.3]), 1);
-        assert_eq!(choose(&[0.3, 0.3, 0.3]), 0);
+        assert_eq!(choose(&[0.9, 0.9, 0.9], 0.5), 0);
+        assert_eq!(choose(&[0.2, 0.6, 0.9], 0.5), 1);
+        assert_eq!(choose(&[0.2, 0.4, 0.9], 0.5), 2);
+        assert_eq!(choose(&[0.2, 0.4, 0.3], 0.5), 1);
+        assert_eq!(choose(&[0.3, 0.3, 0.3], 0.5), 0);
+        assert_eq!(choose(&[0.6, 0.8, 0.9], 0.7), 1);
     }
 
     #[test]
@@ -281,6 +296,27 @@ mod tests {
             assert!(s.h >= 0.03 && s.h <= 0.30);
             prev = s.x;
         }
+    }
+
+    #[test]
+    fn classifiers_are_asked_only_at_dataset_like_touchdowns() {
+        use crate::sim::biped::model::Coords;
+        let (dc, cc) = (DatasetConfig::default(), CourseConfig::default());
+        let body = Coords::simbicon_start().to_body();
+        let toe = body.toe(Side::Right).0;
+        let hip = body.hip().0 .0;
+        let td = Touchdown { time_s: 0.0, side: Side::Right, body, ground_y: 0.0 };
+        let at = |x: f64| Terrain::with_stairs(vec![Stair { x, h: 0.2 }, Stair { x: x + 2.0, h: 0.1 }]);
+        // A stair 1 m ahead is queried as it is; one 4 m ahead at the grid's edge.
+        let x = course_state(&td, &at(toe + 1.0), &dc, &cc).unwrap();
+        assert!((x[17] - 1.0).abs() < 1e-12 && x[18] == 0.2);
+        assert_eq!(course_state(&td, &at(toe + 4.0), &dc, &cc).unwrap()[17], dc.distance_max_m);
+        // Closer than the grid, or mid-climb (edge behind the toe, hip not yet past it by the margin): no query.
+        assert!(course_state(&td, &at(toe + 0.05), &dc, &cc).is_none());
+        assert!(course_state(&td, &at(hip - 0.1), &dc, &cc).is_none());
+        // Climbed (hip past edge + margin): the next stair counts.
+        let x = course_state(&td, &at(hip - dc.climb_margin_m - 0.01), &dc, &cc).unwrap();
+        assert_eq!(x[18], 0.1);
     }
 
     struct Named(Vec<String>);
