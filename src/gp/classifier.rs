@@ -187,7 +187,7 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         // During the search EP sites are converged to 1e-5 (enough for the
         // gradient the optimiser needs); the final evaluation uses `cfg.ep`.
         let mut search_cfg = cfg.clone();
-        search_cfg.ep.site_tol = cfg.ep.site_tol.max(1e-5);
+        search_cfg.ep.site_tol = cfg.ep.site_tol.max(1e-6);
         let search_cfg = search_cfg;
         let mut best: Option<(f64, Vec<f64>, usize, StopReason, Warm)> = None;
         let (mut evaluations, mut iterations) = (0, 0);

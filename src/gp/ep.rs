@@ -41,7 +41,9 @@ use super::GpError;
 
 #[derive(Debug, Clone, Copy)]
 pub struct EpOptions {
-    /// Stop when the largest site change, relative to 1 + |site|, is below this.
+    /// Stop when the largest site change, relative to 1 + |site|, and the
+    /// distance to the fixed point it implies (from the convergence rate)
+    /// are both below this.
     pub site_tol: f64,
     pub max_sweeps: usize,
     /// Initial damping η ∈ (0, 1].
@@ -234,7 +236,12 @@ pub fn ep_fit(
                 continue;
             }
         }
-        if change < opts.site_tol {
+        // Distance to the fixed point, not the last step: under linear
+        // convergence at rate r the sites are ≈ change·r/(1−r) from it, which
+        // is far more than `change` when EP crawls (r → 1, separable data).
+        let rate = change / prev_change;
+        let remaining = if rate < 0.99 { change * rate / (1.0 - rate) } else { f64::INFINITY };
+        if change < opts.site_tol && remaining < opts.site_tol {
             converged = true;
             break;
         }
