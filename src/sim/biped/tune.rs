@@ -91,11 +91,25 @@ pub fn score(g: &Gait, obj: &Objective) -> f64 {
 /// (1+λ) search from `start`: λ Gaussian mutants (σ = `sigma` on every number) per
 /// iteration, the best replaces the parent when it scores at least as well.
 pub fn tune(start: &Gait, obj: &Objective, iterations: usize, lambda: usize, sigma: f64, seed: u64) -> (Gait, f64) {
+    search(start, iterations, lambda, sigma, seed, |g| score(g, obj))
+}
+
+/// The (1+λ) search itself, for any score (higher is better); dt is mutated
+/// with σ/5. Prints the best score per iteration (it is a dev tool).
+fn search<F: Fn(&Gait) -> f64 + Sync>(
+    start: &Gait,
+    iterations: usize,
+    lambda: usize,
+    sigma: f64,
+    seed: u64,
+    score: F,
+) -> (Gait, f64) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let normal = Normal::new(0.0, 1.0).expect("unit normal");
     let mut best = start.clone();
-    let mut best_s = score(&best, obj);
-    for _ in 0..iterations {
+    let mut best_s = score(&best);
+    eprintln!("start score {best_s:.2}");
+    for it in 0..iterations {
         let base = to_vec(&best);
         let mutants: Vec<Gait> = (0..lambda)
             .map(|_| {
@@ -107,13 +121,14 @@ pub fn tune(start: &Gait, obj: &Objective, iterations: usize, lambda: usize, sig
                 from_vec(&start.name, &v)
             })
             .collect();
-        let scores: Vec<f64> = mutants.par_iter().map(|m| score(m, obj)).collect();
+        let scores: Vec<f64> = mutants.par_iter().map(&score).collect();
         for (m, s) in mutants.into_iter().zip(scores) {
             if s >= best_s {
                 best = m;
                 best_s = s;
             }
         }
+        eprintln!("iteration {it}: best {best_s:.2}");
     }
     (best, best_s)
 }
@@ -187,36 +202,9 @@ impl StairObjective {
     }
 }
 
-/// (1+λ) search on a [`StairObjective`] (same mutation as [`tune`]).
+/// (1+λ) search on a [`StairObjective`] (the same search as [`tune`]).
 pub fn tune_on_stairs(obj: &StairObjective, iterations: usize, lambda: usize, sigma: f64, seed: u64) -> (Gait, f64) {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let normal = Normal::new(0.0, 1.0).expect("unit normal");
-    let start = &obj.gaits.gaits[obj.g];
-    let mut best = start.clone();
-    let mut best_s = obj.score(&best);
-    eprintln!("start score {best_s:.2}");
-    for it in 0..iterations {
-        let base = to_vec(&best);
-        let mutants: Vec<Gait> = (0..lambda)
-            .map(|_| {
-                let v: Vec<f64> = base
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &x)| x + normal.sample(&mut rng) * if i == 0 { sigma * 0.2 } else { sigma })
-                    .collect();
-                from_vec(&start.name, &v)
-            })
-            .collect();
-        let scores: Vec<f64> = mutants.par_iter().map(|m| obj.score(m)).collect();
-        for (m, s) in mutants.into_iter().zip(scores) {
-            if s >= best_s {
-                best = m;
-                best_s = s;
-            }
-        }
-        eprintln!("iteration {it}: best {best_s:.2}");
-    }
-    (best, best_s)
+    search(&obj.gaits.gaits[obj.g], iterations, lambda, sigma, seed, |g| obj.score(g))
 }
 
 /// TOML rows for a gait file.
