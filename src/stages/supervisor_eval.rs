@@ -52,6 +52,10 @@ crate::stage_params! {
         stable_threshold: f64 = 3.0, unit "mixed";
         /// A classifier predicts success when its probability exceeds this (the seed's rule: 0.5).
         threshold: f64 = 0.5, unit "probability";
+        /// Nearest stair distance of the classifiers' training grid (stairs_dataset); closer stairs are not queried.
+        distance_min_m: f64 = 0.10, unit "m";
+        /// Farthest stair distance of that grid; farther stairs are queried at this distance.
+        distance_max_m: f64 = 2.5, unit "m";
     }
 }
 
@@ -157,6 +161,8 @@ impl SupervisorParams {
             climb_margin_m: self.climb_margin_m,
             stable_threshold: self.stable_threshold,
             dt_s: self.dt_s,
+            distance_min_m: self.distance_min_m,
+            distance_max_m: self.distance_max_m,
             ..DatasetConfig::default()
         };
         let cc = CourseConfig {
@@ -193,7 +199,9 @@ impl Stage for SupervisorEval {
     const KIND: &'static str = "supervisor_eval";
     const VERSION: u32 = 3;
     const DOC: &'static str =
-        "random stair courses under single controllers, the EP and Laplace supervisors and an oracle (seed §2.2)";
+        "random stair courses under single controllers, the EP and Laplace supervisors and an oracle (seed §2.2); \
+         the supervisors ask their classifiers at touchdowns like the dataset's stances (stair ahead within the \
+         training grid, not mid-climb) and otherwise keep the current controller";
     type Params = SupervisorParams;
     fn inputs() -> Vec<InputDecl> {
         vec![InputDecl::many("models", "gpc_train model files (JSON), one per controller label and method")]
@@ -216,6 +224,12 @@ impl Stage for SupervisorEval {
             return bad(
                 "height_min_m",
                 format!("expected 0 <= height_min_m <= height_max_m, got {} and {}", p.height_min_m, p.height_max_m),
+            );
+        }
+        if !(p.distance_min_m >= 0.0 && p.distance_min_m < p.distance_max_m) {
+            return bad(
+                "distance_min_m",
+                format!("expected 0 <= distance_min_m < distance_max_m, got {} and {}", p.distance_min_m, p.distance_max_m),
             );
         }
         if !(p.threshold > 0.0 && p.threshold < 1.0) {
