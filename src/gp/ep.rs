@@ -274,7 +274,8 @@ pub fn ep_fit(
 pub fn ep_gradient(kernel: &Kernel, x: &Inputs, post: &EpPosterior) -> Vec<f64> {
     let n = x.n;
     let sw = &post.sqrt_tau;
-    let mut r = if post.l_inv.nrows() == n { inverse_from_chol_inverse(&post.l_inv) } else { inverse_from_chol(&post.l) };
+    let mut r =
+        if post.l_inv.nrows() == n { inverse_from_chol_inverse(&post.l_inv) } else { inverse_from_chol(&post.l) };
     for j in 0..n {
         for i in 0..n {
             r[(i, j)] *= sw[i] * sw[j];

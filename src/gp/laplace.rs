@@ -22,7 +22,9 @@ use faer::Mat;
 
 use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
-use super::linalg::{b_matrix, chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_t};
+use super::linalg::{
+    b_matrix, chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_t,
+};
 use super::GpError;
 
 /// Mode-finding controls.

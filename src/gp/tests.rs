@@ -64,7 +64,11 @@ fn separable_data_ends_at_a_bound_without_nan() {
         assert!(fit.lml > -10.0, "{method:?}: lml {} (chance is 40 ln ½ ≈ −27.7)", fit.lml);
         if method == Method::Ep {
             // EP's LML keeps rising with sf² here: the fit must end at the bound itself.
-            assert!((fit.kernel.theta[1] - hi[1]).abs() < 1e-9, "EP sf² {} not at its bound", fit.kernel.signal_variance());
+            assert!(
+                (fit.kernel.theta[1] - hi[1]).abs() < 1e-9,
+                "EP sf² {} not at its bound",
+                fit.kernel.signal_variance()
+            );
         }
     }
 }

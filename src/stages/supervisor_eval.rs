@@ -229,7 +229,10 @@ impl Stage for SupervisorEval {
         if !(p.distance_min_m >= 0.0 && p.distance_min_m < p.distance_max_m) {
             return bad(
                 "distance_min_m",
-                format!("expected 0 <= distance_min_m < distance_max_m, got {} and {}", p.distance_min_m, p.distance_max_m),
+                format!(
+                    "expected 0 <= distance_min_m < distance_max_m, got {} and {}",
+                    p.distance_min_m, p.distance_max_m
+                ),
             );
         }
         if !(p.threshold > 0.0 && p.threshold < 1.0) {

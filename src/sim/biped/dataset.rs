@@ -243,7 +243,9 @@ impl Reference {
 
     /// From each gait's touchdowns in the sampling window (see [`sample_sources`]).
     pub fn from_normal(normal: &[Vec<Touchdown>]) -> Reference {
-        Reference { sets: normal.iter().map(|tds| tds.iter().map(|t| descriptor(&t.body, t.ground_y)).collect()).collect() }
+        Reference {
+            sets: normal.iter().map(|tds| tds.iter().map(|t| descriptor(&t.body, t.ground_y)).collect()).collect(),
+        }
     }
 
     /// L2 distance from `d` to the nearest member of gait `g`'s set (∞ if empty).

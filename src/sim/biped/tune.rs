@@ -196,7 +196,9 @@ impl StairObjective {
             .collect();
         let ok = trials
             .iter()
-            .filter(|&&(s, d, h)| stair_trial(&set, &reference, &cfg, &stances[s], d, h, self.g).reason == Reason::Success)
+            .filter(|&&(s, d, h)| {
+                stair_trial(&set, &reference, &cfg, &stances[s], d, h, self.g).reason == Reason::Success
+            })
             .count();
         100.0 * ok as f64 / trials.len() as f64 + 30.0 - 20.0 * off
     }
