@@ -84,6 +84,23 @@ fn err(figure: &str) -> impl Fn(&dyn std::fmt::Display) -> ReportError + '_ {
     move |e| ReportError::Plot { figure: figure.to_string(), message: e.to_string() }
 }
 
+/// Every chart here: f64 × f64 axes on an SVG string.
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// The series legend, upper right, boxed on `background`.
+fn legend<'a>(chart: &mut Chart<'a, 'a>, background: RGBAColor) -> Result<(), DrawingAreaErrorKind<std::io::Error>> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(background)
+        .border_style(BLACK)
+        .draw()
+}
+
 /// A tick label: at most 4 decimals, trailing zeros dropped, no `-0`.
 pub fn tick(v: f64) -> String {
     let s = format!("{v:.4}");
@@ -198,13 +215,7 @@ pub fn xy_svg(p: &XyPlot) -> Result<String, ReportError> {
             }
         }
         if !p.series.is_empty() || !p.hlines.is_empty() {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|x| e(&x))?;
+            legend(&mut chart, WHITE.mix(0.85)).map_err(|x| e(&x))?;
         }
         root.present().map_err(|x| e(&x))?;
     }
@@ -302,13 +313,7 @@ pub fn heatmap_svg(h: &Heatmap) -> Result<String, ReportError> {
         }
         if h.contours.iter().any(|c| !c.0.is_empty()) {
             // grey behind the legend, so a white contour's sample shows
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(RGBColor(170, 170, 170).mix(0.9))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|x| e(&x))?;
+            legend(&mut chart, RGBColor(170, 170, 170).mix(0.9)).map_err(|x| e(&x))?;
         }
         colour_bar(&bar, &h.z_label, (z0, z1)).map_err(|x| e(&x))?;
         root.present().map_err(|x| e(&x))?;
@@ -412,13 +417,7 @@ pub fn bar_svg(b: &BarChart) -> Result<String, ReportError> {
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
         }
         if b.series.len() > 1 {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|x| e(&x))?;
+            legend(&mut chart, WHITE.mix(0.85)).map_err(|x| e(&x))?;
         }
         root.present().map_err(|x| e(&x))?;
     }

@@ -167,11 +167,9 @@ impl Stage for GpcCv {
             pb.inc(1);
         }
         pb.finish_and_clear();
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-        let std = |v: &[f64]| {
-            let m = mean(v);
-            (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len() as f64 - 1.0).max(1.0)).sqrt()
-        };
+        use crate::report::stats::mean_std;
+        let mean = |v: &[f64]| mean_std(v).0;
+        let std = |v: &[f64]| mean_std(v).1;
         let metrics = Metrics::from([
             ("cv_accuracy_mean".into(), mean(&cols[3])),
             ("cv_accuracy_std".into(), std(&cols[3])),

@@ -75,7 +75,7 @@ impl Stage for PolicyEval {
         let t = Table::new().i64("seed", "", seed).i64("k", "", k).f64(col, unit, v);
         data::write_parquet(ctx.output("sections")?, &t, &ctx.file_meta()).context("writing the per-section table")?;
         let per: Vec<f64> = runs.iter().filter_map(|r| run_metric(p.task, r, p.from, p.sections)).collect();
-        let (mean, std) = stats(&per);
+        let (mean, std) = crate::report::stats::mean_std(&per);
         let name = match p.task {
             Task::Stepping => "mean_abs_roll_error_deg",
             Task::Walking => "mean_speed_mps",
@@ -88,17 +88,6 @@ impl Stage for PolicyEval {
             ("iteration".into(), p.iteration as f64),
         ]))
     }
-}
-
-/// Mean and sample standard deviation (NaN mean for no values, 0 std for one).
-fn stats(v: &[f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
-    (m, var.sqrt())
 }
 
 #[cfg(test)]

@@ -187,12 +187,7 @@ pub fn start_stance(gaits: &Arc<GaitSet>, dc: &DatasetConfig) -> anyhow::Result<
         .iter()
         .find(|t| t.side == Side::Right)
         .context("supervisor_eval: the walk produced no right touchdown after the warm-up")?;
-    Ok(Stance {
-        body: td.body.shifted(-td.body.toe(Side::Right).0, 0.0),
-        source: "walk".into(),
-        gait: 0,
-        steps_after_switch: 0,
-    })
+    Ok(Stance { body: ds::normalised(&td.body), source: "walk".into(), gait: 0, steps_after_switch: 0 })
 }
 
 impl Stage for SupervisorEval {

@@ -270,7 +270,8 @@ pub struct Stance {
     pub steps_after_switch: usize,
 }
 
-fn normalised(b: &BodyState) -> BodyState {
+/// `b` shifted so its right toe is at x = 0 (how stances are stored).
+pub fn normalised(b: &BodyState) -> BodyState {
     b.shifted(-b.toe(Side::Right).0, 0.0)
 }
 

@@ -10,7 +10,7 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
 use super::dataset::{
-    descriptor, normal_touchdowns, run_with, stair_trial, DatasetConfig, Reason, Reference, START_FSM_STATE,
+    descriptor, normal_touchdowns, normalised, run_with, stair_trial, DatasetConfig, Reason, Reference, START_FSM_STATE,
 };
 use super::episode::Episode;
 use super::gait::{Gait, GaitSet, StateParams};
@@ -161,7 +161,7 @@ impl StairObjective {
             let right: Vec<_> = tds.iter().filter(|t| t.side == Side::Right).collect();
             for k in 0..per_gait.min(right.len()) {
                 let b = right[k * right.len() / per_gait].body;
-                fixed_stances.push(b.shifted(-b.toe(Side::Right).0, 0.0));
+                fixed_stances.push(normalised(&b));
             }
         }
         StairObjective { gaits, g, fixed_stances, own_stances: 4, distances, heights, speed_band: (1.35, 1.65) }
@@ -189,7 +189,7 @@ impl StairObjective {
         let mut stances = self.fixed_stances.clone();
         for k in 0..self.own_stances.min(right.len()) {
             let b = right[k * right.len() / self.own_stances].body;
-            stances.push(b.shifted(-b.toe(Side::Right).0, 0.0));
+            stances.push(normalised(&b));
         }
         let trials: Vec<(usize, f64, f64)> = (0..stances.len())
             .flat_map(|s| self.distances.iter().flat_map(move |&d| self.heights.iter().map(move |&h| (s, d, h))))
