@@ -3,12 +3,14 @@
 //!
 //! Layers: [`pipeline`] (the engine, generic), [`stages`] (stage kinds),
 //! [`gp`] (Gaussian processes), [`sim`] (simulators), [`rl`] (actor-critic),
-//! [`data`] (Parquet), [`report`] (tables and plots).
+//! [`data`] (Parquet), [`report`] (tables and plots), [`seed`] (named random
+//! streams).
 
 pub mod data;
 pub mod gp;
 pub mod pipeline;
 pub mod report;
 pub mod rl;
+pub mod seed;
 pub mod sim;
 pub mod stages;

@@ -13,8 +13,9 @@ use clap::{Parser, Subcommand, ValueEnum};
 use gaitlab::pipeline::executor::{self, RunOptions, Status};
 use gaitlab::pipeline::lock::{LockError, RunLock};
 use gaitlab::pipeline::spec::{self, Override, SpecError};
-use gaitlab::pipeline::state::Dirs;
-use gaitlab::pipeline::{clock, dag, tracker};
+use gaitlab::pipeline::state::{self, Dirs};
+use gaitlab::pipeline::{clock, dag, gc, slurm, tracker, work};
+use gaitlab::stages;
 
 #[derive(Parser)]
 #[command(
@@ -64,6 +65,15 @@ enum Cmd {
         /// One JSON object per line: a line per stage, then a summary.
         #[arg(long)]
         json: bool,
+        /// Where stages run (default: the pipeline file's `[executor]` table, else local).
+        #[arg(long, value_enum)]
+        executor: Option<spec::ExecutorKind>,
+    },
+    /// Computes one work unit inside a cluster job (the Slurm executor submits this).
+    Exec {
+        /// The unit's folder under `.pipeline/tmp/` (holds `unit.json`).
+        #[arg(long)]
+        unit: PathBuf,
     },
     /// Every stage: fresh, or stale and the first reason why.
     Status {
@@ -89,6 +99,18 @@ enum Cmd {
         #[arg(long)]
         md: bool,
     },
+    /// The run cache: its size per pipeline; remove entries nothing needs.
+    ///
+    /// Keeps every entry the current stage states point to and those of the last
+    /// N experiments; never touches results not yet committed.
+    Gc {
+        /// Keep the cache entries of the last N experiments too.
+        #[arg(long, default_value_t = 10)]
+        keep_runs: usize,
+        /// Show what would be removed; remove nothing.
+        #[arg(long)]
+        dry_run: bool,
+    },
     /// The experiment tracker: recorded runs.
     Runs {
         #[command(subcommand)]
@@ -104,8 +126,11 @@ enum DagFormat {
 
 #[derive(Subcommand)]
 enum RunsCmd {
-    /// Every recorded run, oldest first.
+    /// Recorded experiments (runs that ran or failed a stage), oldest first.
     List {
+        /// Also the no-op runs (everything was cached).
+        #[arg(long)]
+        all: bool,
         #[arg(long)]
         json: bool,
     },
@@ -122,6 +147,9 @@ enum RunsCmd {
         /// A Markdown table, ready for a report or a pull request.
         #[arg(long)]
         md: bool,
+        /// Everything: also wall-clock timings and stages only one run has.
+        #[arg(long)]
+        all: bool,
     },
     /// All metrics of all runs in long form (run_id, stage, metric, value) as Parquet.
     Export { file: PathBuf },
@@ -182,26 +210,61 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
     let ws = workspace();
     let dirs = Dirs::new(&ws);
     match cli.command {
-        Cmd::Run { stages, pipeline, force, dry_run, set, jobs, verify, threads, json } => {
+        Cmd::Exec { unit } => {
+            let done = work::exec(&unit, stages::registry())?;
+            println!("{}", serde_json::to_string(&done).map_err(anyhow::Error::from)?);
+            Ok(())
+        }
+        Cmd::Run { stages, pipeline, force, dry_run, set, jobs, verify, threads, json, executor } => {
             let overrides: Vec<Override> =
                 set.iter().map(|s| Override::parse(s)).collect::<Result<_, _>>().map_err(Failure::Usage)?;
-            let p = spec::load(&pipeline.file, &overrides)?;
+            let p = spec::load(&pipeline.file, &overrides, stages::registry())?;
+            // Unknown targets are a usage error, refused before a run is recorded.
+            executor::select(&p, &stages).map_err(|e| Failure::Usage(e.to_string()))?;
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(n.max(1))
                     .build_global()
                     .map_err(|e| Failure::Other(e.into()))?;
             }
-            let opts = RunOptions {
-                targets: stages.clone(),
-                force,
-                dry_run,
-                verify,
-                jobs,
-                show_progress: !json && std::io::stderr().is_terminal() && std::env::var_os("CI").is_none(),
+            let show_progress = !json && std::io::stderr().is_terminal() && std::env::var_os("CI").is_none();
+            let opts = RunOptions { targets: stages.clone(), force, dry_run, verify, jobs, show_progress };
+            let kind = executor.unwrap_or(p.executor.kind);
+            let local = executor::Local { jobs, show_progress };
+            let cluster = match kind {
+                spec::ExecutorKind::Local => None,
+                spec::ExecutorKind::Slurm => {
+                    slurm::available()?;
+                    Some(slurm::Slurm::new(p.executor.clone(), &ws)?)
+                }
+            };
+            let exec: &dyn executor::Executor = match &cluster {
+                Some(s) => s,
+                None => &local,
             };
             if dry_run {
-                let reports = executor::run(&p, &ws, &opts, |_| {})?;
+                let reports = executor::run(&p, &ws, &opts, exec, |_| {})?;
+                if let Some(s) = &cluster {
+                    // The arrays it would submit, one per stage.
+                    let mut bases: Vec<&str> = Vec::new();
+                    for r in reports.iter().filter(|r| r.status == Status::Stale) {
+                        let inst = p.get(&r.stage).expect("reported instances exist");
+                        if !is_source(inst) && !bases.contains(&inst.base.as_str()) {
+                            bases.push(&inst.base);
+                        }
+                    }
+                    for base in bases {
+                        let insts: Vec<&spec::Instance> = reports
+                            .iter()
+                            .filter(|r| r.status == Status::Stale)
+                            .filter_map(|r| p.get(&r.stage))
+                            .filter(|i| i.base == base)
+                            .collect();
+                        println!("# sbatch for stage `{base}` ({} instances)", insts.len());
+                        print!("{}", s.dry_run_script(&p, &insts));
+                        println!();
+                    }
+                }
                 for r in &reports {
                     if json {
                         println!("{}", serde_json::to_string(r).map_err(anyhow::Error::from)?);
@@ -215,10 +278,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 }
                 return Ok(());
             }
-            let _lock = RunLock::acquire(&dirs.lock_file()).map_err(|e| match e {
-                LockError::Busy { .. } => Failure::Busy(e.to_string()),
-                other => Failure::Other(other.into()),
-            })?;
+            let _lock = lock(&dirs)?;
             let started = clock::now_secs();
             let t0 = Instant::now();
             let mut record = tracker::RunRecord {
@@ -243,7 +303,10 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 skipped: 0,
             };
             record.save(&dirs)?;
-            let result = executor::run(&p, &ws, &opts, |r| {
+            if cluster.is_some() {
+                slurm::install_signal_handlers();
+            }
+            let result = executor::run(&p, &ws, &opts, exec, |r| {
                 if json {
                     if let Ok(line) = serde_json::to_string(r) {
                         println!("{line}");
@@ -283,15 +346,31 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
         Cmd::Status { pipeline, verify, json } => {
-            let p = spec::load(&pipeline.file, &[])?;
+            let p = spec::load(&pipeline.file, &[], stages::registry())?;
+            // Stages the lock holder is working on right now (records are stale without a holder).
+            let holder = RunLock::holder(&dirs.lock_file());
+            let running = if holder.is_some() { state::load_running(&dirs, &p.name) } else { Default::default() };
+            let now = clock::now_secs();
             for (stage, kind, reason) in executor::status(&p, &ws, verify) {
+                let run = running.get(&stage);
+                let elapsed = run.map(|r| now.saturating_sub(r.started_secs));
                 if json {
                     let v = serde_json::json!({
-                        "stage": stage, "kind": kind, "fresh": reason.is_none(),
+                        "stage": stage, "kind": kind, "fresh": reason.is_none() && run.is_none(),
+                        "running": run.is_some(),
+                        "elapsed_seconds": elapsed,
+                        "job_id": run.and_then(|r| r.job_id.clone()),
                         "reason": reason.as_ref().map(|r| serde_json::to_value(r).unwrap_or_default()),
                         "message": reason.as_ref().map(|r| r.to_string()),
                     });
                     println!("{v}");
+                } else if let Some(r) = run {
+                    let job = r.job_id.as_deref().map(|j| format!(", slurm job {j}")).unwrap_or_default();
+                    println!(
+                        "running {stage}: for {} (run pid {}{job})",
+                        clock::duration(elapsed.unwrap_or(0)),
+                        holder.as_deref().unwrap_or("?")
+                    );
                 } else {
                     match reason {
                         None => println!("fresh  {stage}"),
@@ -302,7 +381,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
         Cmd::Dag { pipeline, format } => {
-            let p = spec::load(&pipeline.file, &[])?;
+            let p = spec::load(&pipeline.file, &[], stages::registry())?;
             print!(
                 "{}",
                 match format {
@@ -313,12 +392,34 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
         Cmd::Stages { kind, md } => {
-            let text = gaitlab::stages::describe(kind.as_deref(), md).map_err(Failure::Usage)?;
+            let text =
+                gaitlab::pipeline::stage::describe(stages::registry(), kind.as_deref(), md).map_err(Failure::Usage)?;
             print!("{text}");
+            Ok(())
+        }
+        Cmd::Gc { keep_runs, dry_run } => {
+            let _lock = lock(&dirs)?;
+            let plan = gc::plan(&dirs, keep_runs)?;
+            if !dry_run {
+                gc::apply(&plan)?;
+            }
+            print!("{}", gc::render(&plan, dry_run));
             Ok(())
         }
         Cmd::Runs { command } => runs(&dirs, command),
     }
+}
+
+/// Takes the workspace lock (exit code 3 when another run holds it).
+fn lock(dirs: &Dirs) -> Result<RunLock, Failure> {
+    RunLock::acquire(&dirs.lock_file()).map_err(|e| match e {
+        LockError::Busy { .. } => Failure::Busy(e.to_string()),
+        other => Failure::Other(other.into()),
+    })
+}
+
+fn is_source(inst: &spec::Instance) -> bool {
+    inst.outputs.values().any(|(d, _)| d.root == gaitlab::pipeline::stage::OutputRoot::External)
 }
 
 fn print_stage(r: &executor::StageReport) {
@@ -343,16 +444,23 @@ fn print_stage(r: &executor::StageReport) {
 
 fn runs(dirs: &Dirs, cmd: RunsCmd) -> Result<(), Failure> {
     match cmd {
-        RunsCmd::List { json } => {
-            let all = tracker::load_all(dirs);
+        RunsCmd::List { all, json } => {
+            let runs = tracker::load_all(dirs);
+            let hidden = runs.iter().filter(|r| !all && !r.is_experiment()).count();
+            let shown: Vec<tracker::RunRecord> = runs.into_iter().filter(|r| all || r.is_experiment()).collect();
             if json {
-                for r in &all {
+                for r in &shown {
                     println!("{}", serde_json::to_string(r).map_err(anyhow::Error::from)?);
                 }
-            } else if all.is_empty() {
-                println!("no runs recorded yet");
             } else {
-                print!("{}", tracker::list_table(&all));
+                if shown.is_empty() {
+                    println!("no runs recorded yet");
+                } else {
+                    print!("{}", tracker::list_table(&shown));
+                }
+                if hidden > 0 {
+                    println!("({hidden} runs with nothing to do are hidden; --all shows them)");
+                }
             }
         }
         RunsCmd::Show { run, json } => {
@@ -363,9 +471,9 @@ fn runs(dirs: &Dirs, cmd: RunsCmd) -> Result<(), Failure> {
                 print!("{}", tracker::show(&r));
             }
         }
-        RunsCmd::Diff { a, b, md } => {
+        RunsCmd::Diff { a, b, md, all } => {
             let (ra, rb) = (tracker::find(dirs, &a)?, tracker::find(dirs, &b)?);
-            print!("{}", tracker::diff_table(&ra, &rb, md));
+            print!("{}", tracker::diff_table(&ra, &rb, md, all));
         }
         RunsCmd::Export { file } => {
             let n = tracker::export(dirs, Path::new(&file))?;

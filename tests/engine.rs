@@ -416,7 +416,7 @@ fn invalid_files_name_file_line_column() {
     );
     assert_eq!(
         invalid("name = \"t\"\nseed = 1\n[stages.a]\nkind = \"synth\"\nparms = { rows = 3 }\n").lines().next().unwrap(),
-        "error: pipelines/p.toml:5:1: unknown field `parms`, expected one of `kind`, `params`, `inputs`, `matrix`, `outputs`"
+        "error: pipelines/p.toml:5:1: unknown field `parms`, expected one of `kind`, `params`, `inputs`, `matrix`, `outputs`, `resources`"
     );
 }
 
@@ -496,4 +496,133 @@ fn input_changed_names_the_upstream_that_changed() {
     ws.write_pipeline(&text.replace("rows = 7", "rows = 8"));
     ws.run_json(&["y"]);
     assert!(status_lines(&ws).contains("stale  z: input `after` changed (from `y`)"), "{}", status_lines(&ws));
+}
+
+fn git(ws: &Ws, args: &[&str]) {
+    let out = Command::new("git")
+        .current_dir(ws.dir.path())
+        .args(["-c", "user.name=t", "-c", "user.email=t@t", "-c", "commit.gpgsign=false"])
+        .args(args)
+        .output()
+        .expect("git");
+    assert!(out.status.success(), "git {args:?}: {}", stderr(&out));
+}
+
+/// Issue 10: Parquet files carry the commit, and metrics carry wall times; neither
+/// may make a rerun with equal data invalidate its downstream.
+#[test]
+fn equal_data_after_a_commit_does_not_rerun_downstream() {
+    let ws = Ws::new(
+        "name = \"t\"\nseed = 3\n[stages.a]\nkind = \"synth\"\n[stages.b]\nkind = \"scale\"\ninputs = { data = \"a.data\" }\n\
+         [stages.s]\nkind = \"sleep\"\nparams = { seconds = 0.05 }\n[stages.m]\nkind = \"sleep\"\ninputs = { after = [\"s.metrics\"] }\nparams = { seconds = 0.0 }\n",
+    );
+    git(&ws, &["init", "-q"]);
+    git(&ws, &["add", "pipelines"]);
+    git(&ws, &["commit", "-q", "-m", "one"]);
+    ws.run_json(&["all"]);
+    let before = std::fs::read(ws.path("datasets/a/data.parquet")).unwrap();
+    let metrics_before = std::fs::read(ws.path("datasets/s/metrics.json")).unwrap();
+    std::fs::write(ws.path("notes.txt"), "x").unwrap();
+    git(&ws, &["add", "notes.txt"]);
+    git(&ws, &["commit", "-q", "-m", "two"]);
+    let r = ws.run_json(&["a", "s", "--force"]);
+    assert_eq!(["ran", "ran"], ["a", "s"].map(|s| status_of(&r, s)));
+    let after = std::fs::read(ws.path("datasets/a/data.parquet")).unwrap();
+    assert_ne!(before, after, "the file records the new commit, so its bytes differ");
+    assert_ne!(metrics_before, std::fs::read(ws.path("datasets/s/metrics.json")).unwrap(), "wall time differs");
+    let st = status_lines(&ws);
+    assert!(st.contains("fresh  b") && st.contains("fresh  m"), "{st}");
+    let r = ws.run_json(&["all"]);
+    assert_eq!(["cached", "cached"], ["b", "m"].map(|s| status_of(&r, s)));
+    // A real change of the data still propagates.
+    let r = ws.run_json(&["all", "--set", "a.rows=11"]);
+    assert_eq!(["ran", "ran", "cached"], ["a", "b", "m"].map(|s| status_of(&r, s)));
+    let b = r.iter().find(|l| l["stage"] == "b").unwrap();
+    assert_eq!((b["reason"]["reason"].as_str(), b["reason"]["upstream"].as_str()), (Some("input_changed"), Some("a")));
+}
+
+#[test]
+fn any_number_of_sources_may_name_the_same_file() {
+    let ws = Ws::new(
+        "name = \"t\"\nseed = 1\n[stages.a]\nkind = \"synth\"\n[stages.s1]\nkind = \"source\"\nparams = { path = \"mine.parquet\" }\n\
+         [stages.s2]\nkind = \"source\"\nparams = { path = \"mine.parquet\" }\n[stages.b]\nkind = \"scale\"\ninputs = { data = \"s2.data\" }\n",
+    );
+    ws.run_json(&["a"]);
+    std::fs::copy(ws.path("datasets/a/data.parquet"), ws.path("mine.parquet")).unwrap();
+    let r = ws.run_json(&["all"]);
+    assert_eq!(["ran", "ran", "ran"], ["s1", "s2", "b"].map(|s| status_of(&r, s)));
+    // A stage may still not write a file a source reads.
+    let bad = invalid(
+        "name = \"t\"\nseed = 1\n[stages.s]\nkind = \"source\"\nparams = { path = \"datasets/a/data.parquet\" }\n[stages.a]\nkind = \"synth\"\n",
+    );
+    assert!(
+        bad.contains("stage `s` reads as a source `datasets/a/data.parquet`, which stage output `a.data` also writes"),
+        "{bad}"
+    );
+}
+
+#[test]
+fn status_shows_the_stage_a_run_is_working_on() {
+    let ws = Ws::new(SLOW);
+    let mut child =
+        ws.cmd(&["run", "all", "-p", "pipelines/p.toml"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut seen = String::new();
+    for _ in 0..100 {
+        seen = status_lines(&ws);
+        if seen.contains("running slow") {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(seen.starts_with("running slow: for "), "{seen}");
+    assert!(seen.contains(&format!(" s (run pid {})", child.id())), "{seen}");
+    // With the run gone, the leftover record is ignored.
+    assert!(status_lines(&ws).starts_with("stale  slow: never run"), "{}", status_lines(&ws));
+}
+
+#[test]
+fn unknown_targets_and_no_op_runs_are_not_listed_as_experiments() {
+    let ws = Ws::new(CHAIN);
+    let out = ws.run(&["run", "bb", "-p", "pipelines/p.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("no stage `bb` in pipelines/p.toml, did you mean `b`?"), "{}", stderr(&out));
+    assert!(!ws.path(".pipeline/runs").exists(), "a refused run is not recorded");
+    ws.run_json(&["all"]);
+    ws.run_json(&["all"]); // everything cached
+    let list = String::from_utf8_lossy(&ws.run(&["runs", "list"]).stdout).to_string();
+    assert_eq!(list.lines().count(), 3, "header, one experiment, the hidden note: {list}");
+    assert!(list.ends_with("(1 runs with nothing to do are hidden; --all shows them)\n"), "{list}");
+    let all = String::from_utf8_lossy(&ws.run(&["runs", "list", "--all"]).stdout).to_string();
+    assert_eq!(all.lines().count(), 3, "header + 2 runs: {all}");
+    // A run of one stage compared with a run of all: only the shared stage is compared.
+    ws.run_json(&["b", "--force"]);
+    let diff = String::from_utf8_lossy(&ws.run(&["runs", "diff", "latest~1", "latest"]).stdout).to_string();
+    assert!(diff.contains("have the same parameters and metrics"), "{diff}");
+    assert!(diff.contains("(1 stages only in"), "{diff}");
+}
+
+#[test]
+fn gc_keeps_what_the_state_needs_and_removes_the_rest() {
+    let ws = Ws::new(CHAIN);
+    ws.run_json(&["all"]);
+    ws.run_json(&["all", "--set", "a.rows=20"]);
+    let entries = || std::fs::read_dir(ws.path(".pipeline/cache")).unwrap().count();
+    assert_eq!(entries(), 5, "a, b, c and the rows = 20 versions of a and b");
+    let dry = ws.run(&["gc", "--dry-run", "--keep-runs", "0"]);
+    assert!(dry.status.success(), "{}", stderr(&dry));
+    let text = String::from_utf8_lossy(&dry.stdout).to_string();
+    assert!(text.contains("would remove 2 of 5 cache entries"), "{text}");
+    assert_eq!(entries(), 5, "a dry run removes nothing");
+    let kept = String::from_utf8_lossy(&ws.run(&["gc", "--dry-run"]).stdout).to_string();
+    assert!(kept.contains("would remove 0 of 5"), "the last runs' entries are kept by default: {kept}");
+    let out = ws.run(&["gc", "--keep-runs", "0"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(entries(), 3);
+    let r = ws.run_json(&["all", "--verify", "--set", "a.rows=20"]);
+    assert_eq!(["cached"; 3], ["a", "b", "c"].map(|s| status_of(&r, s)), "the current state is intact");
+    let r = ws.run_json(&["all"]);
+    assert_eq!(r.iter().find(|l| l["stage"] == "a").unwrap()["restored"], serde_json::Value::Null, "recomputed");
+    assert_eq!(status_of(&r, "a"), "ran");
 }

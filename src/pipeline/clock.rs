@@ -43,3 +43,12 @@ mod tests {
         assert_eq!(super::compact(1_797_277_594), "20261214-194634");
     }
 }
+
+/// A duration as `42 s`, `3 min 07 s` or `1 h 02 min`.
+pub fn duration(secs: u64) -> String {
+    match secs {
+        s if s < 60 => format!("{s} s"),
+        s if s < 3600 => format!("{} min {:02} s", s / 60, s % 60),
+        s => format!("{} h {:02} min", s / 3600, (s % 3600) / 60),
+    }
+}

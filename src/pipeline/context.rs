@@ -93,15 +93,6 @@ impl StageCtx {
     /// Seed for a named random stream of this stage: base seed mixed with a label,
     /// so streams are independent of thread count and of each other.
     pub fn stream_seed(&self, label: &str) -> u64 {
-        derive_seed(self.seed, label)
+        crate::seed::derive_seed(self.seed, label)
     }
-}
-
-/// Mixes a base seed and a label into a new 64-bit seed (BLAKE3, stable across platforms).
-pub fn derive_seed(base: u64, label: &str) -> u64 {
-    let mut h = blake3::Hasher::new();
-    h.update(&base.to_le_bytes());
-    h.update(label.as_bytes());
-    let out = h.finalize();
-    u64::from_le_bytes(out.as_bytes()[..8].try_into().expect("8 bytes"))
 }

@@ -1,30 +1,44 @@
 //! Runs a validated pipeline: decides per stage whether it is fresh, restores
-//! from the run cache, or runs it; commits outputs atomically; records state.
+//! from the run cache, or has an [`Executor`] compute it; commits outputs
+//! atomically; records state.
+//!
+//! The engine decides what is stale and in which order; an executor only
+//! computes ready [work units](super::work) (an instance, or each shard of a
+//! sharded kind) into their temporary folders: [`Local`] in threads here,
+//! [`super::slurm::Slurm`] as Slurm jobs (one `sbatch --array` per stage's
+//! ready instances and shards). Whichever ran it, the controller commits the
+//! result the same way, so the cache, state and bytes do not depend on where a
+//! stage ran.
 //!
 //! Commit protocol for one stage (each step survives `kill -9`):
-//! 1. the stage writes into `.pipeline/tmp/<fingerprint>/`;
-//! 2. on success the outputs move (rename) to `.pipeline/cache/<fp>.partial/`,
-//!    get a `record.json`, and the folder is renamed to `.pipeline/cache/<fp>/`;
+//! 1. the stage writes into `.pipeline/tmp/<fingerprint>-<stage>/` and marks
+//!    it complete with `done.json` (a sharded stage: one folder per shard,
+//!    then a deterministic merge);
+//! 2. the outputs move (rename) to `.pipeline/cache/<fp>.partial/`, get a
+//!    `record.json`, and the folder is renamed to `.pipeline/cache/<fp>/`;
 //! 3. each output is hard-linked (or copied) next to its final path and renamed
 //!    over it;
 //! 4. the stage's state file is replaced atomically.
 //!
 //! A crash before 4 leaves the old state, whose recorded stamps no longer match
-//! a replaced output, so `status` calls the stage stale, never fresh.
+//! a replaced output, so `status` calls the stage stale, never fresh. A unit
+//! that finished (`done.json`) but was not committed because the controller
+//! died is committed by the next run instead of being computed again.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
 
 use anyhow::{anyhow, Context, Result};
 use serde::Serialize;
 
-use super::context::StageCtx;
 use super::spec::{Instance, Pipeline};
+use super::stage::{Metrics, OutputRoot, ShardPart};
 use super::state::{self, Dirs, Dirty, FingerprintInput, StageState};
-use crate::stages::{Metrics, OutputRoot};
+use super::work::{self, Done, WorkUnit};
 
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
@@ -61,6 +75,10 @@ pub struct StageReport {
     /// Restored from the run cache rather than recomputed.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub restored: bool,
+    /// Committed from a finished result that an earlier run (whose controller
+    /// died) computed, rather than computed again.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub adopted: bool,
     pub seconds: f64,
     pub fingerprint: String,
     pub metrics: Metrics,
@@ -217,38 +235,115 @@ struct Job {
     reason: Dirty,
 }
 
+/// Set by SIGINT/SIGTERM (when the controller installs the handler): stop
+/// dispatching, cancel what runs, end the run with the stages it cut short failed.
+pub static CANCELLED: AtomicBool = AtomicBool::new(false);
+
+/// Computes ready work units. Sends exactly one [`Finished`] per [`Launch`].
+pub trait Executor: Sync {
+    fn name(&self) -> &'static str;
+    /// How many instances may be in flight at once.
+    fn capacity(&self) -> usize;
+    /// Starts computing `batch` (every launch found ready at the same moment, so
+    /// an executor may group them, e.g. one job array per stage).
+    fn launch<'scope, 'env>(
+        &'env self,
+        scope: &'scope std::thread::Scope<'scope, 'env>,
+        p: &'env Pipeline,
+        batch: Vec<Launch<'env>>,
+        done: mpsc::Sender<Finished>,
+    );
+}
+
+/// The units of one instance still to compute.
+pub struct Launch<'a> {
+    /// Index of the instance in the pipeline.
+    pub idx: usize,
+    pub inst: &'a Instance,
+    /// (unit index within the instance, prepared unit).
+    pub units: Vec<(usize, WorkUnit)>,
+}
+
+/// The outcome of one [`Launch`]: per unit index, its result.
+pub struct Finished {
+    pub idx: usize,
+    pub results: Vec<(usize, Result<Done>)>,
+}
+
+/// Threads on this machine, up to `jobs` instances at once; the shards of a
+/// sharded instance run one after another in its thread (each uses every core).
+pub struct Local {
+    pub jobs: usize,
+    pub show_progress: bool,
+}
+
+impl Executor for Local {
+    fn name(&self) -> &'static str {
+        "local"
+    }
+    fn capacity(&self) -> usize {
+        self.jobs.max(1)
+    }
+    fn launch<'scope, 'env>(
+        &'env self,
+        scope: &'scope std::thread::Scope<'scope, 'env>,
+        p: &'env Pipeline,
+        batch: Vec<Launch<'env>>,
+        done: mpsc::Sender<Finished>,
+    ) {
+        for l in batch {
+            let done = done.clone();
+            scope.spawn(move || {
+                let results =
+                    l.units.iter().map(|(k, u)| (*k, work::perform(p, l.inst, u, self.show_progress))).collect();
+                let _ = done.send(Finished { idx: l.idx, results });
+            });
+        }
+    }
+}
+
+/// One stale instance being computed: its units and what came back.
+struct InFlight {
+    job: Job,
+    units: Vec<WorkUnit>,
+    results: BTreeMap<usize, Done>,
+    /// Units whose result an earlier run computed (and died before committing).
+    adopted: BTreeSet<usize>,
+    t0: Instant,
+    _running: Running,
+}
+
 /// Runs the pipeline; calls `on_stage` as each stage finishes (in completion order).
 pub fn run(
     p: &Pipeline,
     workspace: &Path,
     opts: &RunOptions,
+    executor: &dyn Executor,
     mut on_stage: impl FnMut(&StageReport),
 ) -> Result<Vec<StageReport>> {
     let dirs = Dirs::new(workspace);
     let selected = select(p, &opts.targets)?;
     if !opts.dry_run {
-        // We hold the lock: leftovers of a crashed run are garbage.
-        let _ = fs::remove_dir_all(dirs.tmp_dir());
+        // We hold the lock, so whoever left these is gone.
+        clean_leftovers(&dirs, &p.name);
     }
     let mut known: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
     let mut reports: BTreeMap<usize, StageReport> = BTreeMap::new();
     let mut pending: Vec<usize> = selected.clone();
-    let jobs = opts.jobs.max(1);
+    let mut inflight: BTreeMap<usize, InFlight> = BTreeMap::new();
 
     std::thread::scope(|scope| -> Result<()> {
-        let (tx, rx) = mpsc::channel::<(usize, Job, Result<(StageState, bool)>, f64)>();
-        let mut running = 0usize;
-        let mut inflight: std::collections::BTreeSet<String> = std::collections::BTreeSet::new();
+        let (tx, rx) = mpsc::channel::<Finished>();
         loop {
-            // Dispatch every ready stage (all selected upstreams finished).
+            let cancelled = CANCELLED.load(Ordering::SeqCst);
+            let mut batch: Vec<Launch> = Vec::new();
             let mut k = 0;
             while k < pending.len() {
                 let idx = pending[k];
                 let inst = &p.instances[idx];
                 let ups: Vec<usize> =
                     inst.inputs.values().flatten().map(|r| p.index(&r.stage).expect("resolved")).collect();
-                let blocked = ups.iter().any(|u| selected.contains(u) && !reports.contains_key(u));
-                if blocked {
+                if ups.iter().any(|u| selected.contains(u) && !reports.contains_key(u)) {
                     k += 1;
                     continue;
                 }
@@ -256,138 +351,349 @@ pub fn run(
                     .iter()
                     .find(|u| reports.get(u).is_some_and(|r| matches!(r.status, Status::Failed | Status::Skipped)));
                 if let Some(u) = upstream_failed {
-                    let rep = skipped(inst, &p.instances[*u].name);
+                    let up = &p.instances[*u].name;
+                    let rep = skipped(
+                        inst,
+                        Dirty::UpstreamStale { upstream: up.clone() },
+                        format!("upstream stage `{up}` did not succeed"),
+                    );
                     on_stage(&rep);
                     reports.insert(idx, rep);
                     pending.remove(k);
                     continue;
                 }
-                if !opts.dry_run && running >= jobs {
+                if cancelled {
+                    let rep = skipped(inst, Dirty::Cancelled, "the run was cancelled before this stage started".into());
+                    on_stage(&rep);
+                    reports.insert(idx, rep);
+                    pending.remove(k);
+                    continue;
+                }
+                if !opts.dry_run && inflight.len() + batch.len() >= executor.capacity() {
+                    k += 1;
+                    continue;
+                }
+                let forced = opts.force && is_target(inst, &opts.targets);
+                let (reason, fp, ih) = match evaluate(p, inst, &dirs, workspace, &known, opts.verify) {
+                    Freshness::Fresh(st) if !forced => {
+                        pending.remove(k);
+                        known.insert(inst.name.clone(), hashes_of(&st));
+                        let rep = report_of(inst, Status::Cached, None, false, &st, 0.0);
+                        on_stage(&rep);
+                        reports.insert(idx, rep);
+                        continue;
+                    }
+                    Freshness::Fresh(st) => (Dirty::Forced, Some(st.fingerprint.clone()), Some(st.inputs.clone())),
+                    Freshness::Stale { reason, fingerprint, input_hashes } => {
+                        (if forced { Dirty::Forced } else { reason }, fingerprint, input_hashes)
+                    }
+                };
+                if opts.dry_run {
+                    // Downstream of a stage that would run is reported as stale too.
+                    pending.remove(k);
+                    let rep = StageReport {
+                        stage: inst.name.clone(),
+                        kind: inst.kind.kind().into(),
+                        params: inst.params.json.clone(),
+                        status: Status::Stale,
+                        reason: Some(reason),
+                        restored: false,
+                        adopted: false,
+                        seconds: 0.0,
+                        fingerprint: fp.unwrap_or_default(),
+                        metrics: Metrics::new(),
+                        outputs: outputs_of(inst),
+                        error: None,
+                    };
+                    on_stage(&rep);
+                    reports.insert(idx, rep);
+                    continue;
+                }
+                let (Some(fingerprint), Some(input_hashes)) = (fp, ih) else {
+                    unreachable!("upstreams finished, so input hashes are known")
+                };
+                if inflight.values().any(|f| f.job.fingerprint == fingerprint)
+                    || batch.iter().any(|l| inflight_fp(&inflight, l.idx).is_some_and(|f| f == fingerprint))
+                {
+                    // The same computation is running under another name: wait for it,
+                    // then restore its outputs from the run cache.
                     k += 1;
                     continue;
                 }
                 pending.remove(k);
-                let forced = opts.force && is_target(inst, &opts.targets);
-                match evaluate(p, inst, &dirs, workspace, &known, opts.verify) {
-                    Freshness::Fresh(st) if !forced => {
-                        known.insert(
-                            inst.name.clone(),
-                            st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect(),
-                        );
-                        let rep = report_of(inst, Status::Cached, None, false, &st, 0.0);
+                let job = Job { fingerprint, input_hashes, reason };
+                let t0 = Instant::now();
+                // Sources and run-cache hits are quick: done here, not by the executor.
+                let quick = if is_source(inst) {
+                    Some(run_source(p, inst, &dirs, workspace, &job).map(|st| (st, false)))
+                } else if !forced {
+                    try_restore(p, inst, &dirs, workspace, &job).transpose().map(|r| r.map(|st| (st, true)))
+                } else {
+                    None
+                };
+                if let Some(res) = quick {
+                    let rep = finish(inst, &job, res, t0.elapsed().as_secs_f64(), &mut known);
+                    on_stage(&rep);
+                    reports.insert(idx, rep);
+                    continue;
+                }
+                match plan_units(p, inst, workspace, &job) {
+                    Err(e) => {
+                        let rep = failed(inst, &job, t0.elapsed().as_secs_f64(), e);
                         on_stage(&rep);
                         reports.insert(idx, rep);
                     }
-                    fresh_or_stale => {
-                        let (reason, fp, ih) = match fresh_or_stale {
-                            Freshness::Fresh(st) => {
-                                (Dirty::Forced, Some(st.fingerprint.clone()), Some(st.inputs.clone()))
-                            }
-                            Freshness::Stale { reason, fingerprint, input_hashes } => {
-                                (if forced { Dirty::Forced } else { reason }, fingerprint, input_hashes)
-                            }
-                        };
-                        if opts.dry_run {
-                            // Downstream of a stage that would run is reported as stale too.
-                            let rep = StageReport {
-                                stage: inst.name.clone(),
-                                kind: inst.kind.kind().into(),
-                                params: inst.params.json.clone(),
-                                status: Status::Stale,
-                                reason: Some(reason),
-                                restored: false,
-                                seconds: 0.0,
-                                fingerprint: fp.unwrap_or_default(),
-                                metrics: Metrics::new(),
-                                outputs: outputs_of(inst),
-                                error: None,
-                            };
-                            on_stage(&rep);
-                            reports.insert(idx, rep);
-                            continue;
+                    Ok((units, results)) => {
+                        let adopted: BTreeSet<usize> = results.keys().copied().collect();
+                        let todo: Vec<(usize, WorkUnit)> =
+                            units.iter().cloned().enumerate().filter(|(u, _)| !results.contains_key(u)).collect();
+                        let running =
+                            Running::start(&dirs, &p.name, &inst.name, &job.fingerprint, executor.name(), None)?;
+                        inflight.insert(idx, InFlight { job, units, results, adopted, t0, _running: running });
+                        if todo.is_empty() {
+                            // Every unit finished in an earlier run that died before committing.
+                            let _ = tx.send(Finished { idx, results: vec![] });
+                        } else {
+                            batch.push(Launch { idx, inst, units: todo });
                         }
-                        let (Some(fingerprint), Some(input_hashes)) = (fp, ih) else {
-                            unreachable!("upstreams finished, so input hashes are known")
-                        };
-                        if inflight.contains(&fingerprint) {
-                            // The same computation is running under another name: wait for it,
-                            // then restore its outputs from the run cache.
-                            pending.insert(k, idx);
-                            k += 1;
-                            continue;
-                        }
-                        inflight.insert(fingerprint.clone());
-                        let job = Job { fingerprint, input_hashes, reason };
-                        let tx = tx.clone();
-                        let dirs = dirs.clone();
-                        running += 1;
-                        scope.spawn(move || {
-                            let t0 = Instant::now();
-                            let res = execute(p, inst, &dirs, workspace, &job, opts, forced);
-                            let _ = tx.send((idx, job, res, t0.elapsed().as_secs_f64()));
-                        });
                     }
                 }
             }
-            if running == 0 {
+            if !batch.is_empty() {
+                executor.launch(scope, p, batch, tx.clone());
+            }
+            if inflight.is_empty() {
                 if pending.is_empty() {
                     break;
                 }
-                continue; // newly unblocked (e.g. after a dry-run report)
+                continue;
             }
-            let (idx, job, res, secs) = rx.recv().expect("a worker is running");
-            running -= 1;
-            inflight.remove(&job.fingerprint);
+            let fin = rx.recv().expect("an executor is working");
+            let idx = fin.idx;
             let inst = &p.instances[idx];
-            let rep = match res {
-                Ok((st, restored)) => {
-                    known.insert(
-                        inst.name.clone(),
-                        st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect(),
-                    );
-                    let status = if restored { Status::Cached } else { Status::Ran };
-                    report_of(inst, status, Some(job.reason), restored, &st, if restored { secs } else { st.seconds })
+            let mut f = inflight.remove(&idx).expect("in flight");
+            let mut errors = Vec::new();
+            for (u, res) in fin.results {
+                match res {
+                    Ok(done) => {
+                        f.results.insert(u, done);
+                    }
+                    Err(e) => errors.push(e),
                 }
-                Err(e) => StageReport {
-                    stage: inst.name.clone(),
-                    kind: inst.kind.kind().into(),
-                    params: inst.params.json.clone(),
-                    status: Status::Failed,
-                    reason: Some(job.reason),
-                    restored: false,
-                    seconds: secs,
-                    fingerprint: job.fingerprint.clone(),
-                    metrics: Metrics::new(),
-                    outputs: outputs_of(inst),
-                    error: Some(format!("{e:#}")),
-                },
+            }
+            let secs = f.t0.elapsed().as_secs_f64();
+            let rep = if let Some(e) = errors.into_iter().next() {
+                failed(inst, &f.job, secs, e)
+            } else {
+                let res = commit(p, inst, &dirs, workspace, &f.job, &f.units, &f.results).map(|st| (st, false));
+                let mut rep = finish(inst, &f.job, res, secs, &mut known);
+                rep.adopted = rep.status == Status::Ran && f.adopted.len() == f.units.len();
+                rep
             };
+            for u in &f.units {
+                let _ = fs::remove_dir_all(&u.dir);
+            }
+            if let Some(parent) = f.units.first().and_then(|u| u.shard.and(u.dir.parent())) {
+                let _ = fs::remove_dir_all(parent);
+            }
             on_stage(&rep);
             reports.insert(idx, rep);
         }
         Ok(())
     })?;
-    let _ = fs::remove_dir_all(dirs.tmp_dir());
+    let _ = fs::remove_dir(dirs.tmp_dir()); // only if empty: finished units not committed stay
     Ok(selected.iter().filter_map(|k| reports.remove(k)).collect())
+}
+
+fn inflight_fp(inflight: &BTreeMap<usize, InFlight>, idx: usize) -> Option<&str> {
+    inflight.get(&idx).map(|f| f.job.fingerprint.as_str())
+}
+
+fn hashes_of(st: &StageState) -> BTreeMap<String, String> {
+    st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect()
+}
+
+/// The report of a stage that was committed (or failed to be).
+fn finish(
+    inst: &Instance,
+    job: &Job,
+    res: Result<(StageState, bool)>,
+    secs: f64,
+    known: &mut BTreeMap<String, BTreeMap<String, String>>,
+) -> StageReport {
+    match res {
+        Ok((st, restored)) => {
+            known.insert(inst.name.clone(), hashes_of(&st));
+            let status = if restored { Status::Cached } else { Status::Ran };
+            report_of(inst, status, Some(job.reason.clone()), restored, &st, if restored { secs } else { st.seconds })
+        }
+        Err(e) => failed(inst, job, secs, e),
+    }
+}
+
+fn failed(inst: &Instance, job: &Job, secs: f64, e: anyhow::Error) -> StageReport {
+    StageReport {
+        stage: inst.name.clone(),
+        kind: inst.kind.kind().into(),
+        params: inst.params.json.clone(),
+        status: Status::Failed,
+        reason: Some(job.reason.clone()),
+        restored: false,
+        adopted: false,
+        seconds: secs,
+        fingerprint: job.fingerprint.clone(),
+        metrics: Metrics::new(),
+        outputs: outputs_of(inst),
+        error: Some(format!("{e:#}")),
+    }
+}
+
+/// The units of a stale instance (one, or one per shard), each prepared in its
+/// folder unless a finished result of the same computation is already there
+/// (left by a run whose controller died): those are returned as done.
+fn plan_units(p: &Pipeline, inst: &Instance, ws: &Path, job: &Job) -> Result<(Vec<WorkUnit>, BTreeMap<usize, Done>)> {
+    let n = inst.kind.shards(&inst.params);
+    let ws_abs = fs::canonicalize(ws).unwrap_or_else(|_| ws.to_path_buf());
+    let tmp = ws_abs.join(".pipeline").join("tmp");
+    let mut units = Vec::new();
+    let mut done = BTreeMap::new();
+    for k in 0..n {
+        let shard = (n > 1).then_some((k, n));
+        let unit = WorkUnit {
+            workspace: ws_abs.clone(),
+            pipeline_file: p.file.clone(),
+            pipeline_hash: p.file_hash.clone(),
+            overrides: p.overrides.clone(),
+            stage: inst.name.clone(),
+            kind: inst.kind.kind().into(),
+            kind_version: inst.kind.version(),
+            fingerprint: job.fingerprint.clone(),
+            input_hashes: job.input_hashes.clone(),
+            shard,
+            dir: work::unit_dir(&tmp, &job.fingerprint, &inst.name, shard),
+            binary: work::binary_id(),
+            threads: Some(inst.resources.cpus),
+        };
+        match unit.finished() {
+            Some(d) => {
+                done.insert(k, d);
+            }
+            None => unit.prepare(inst).with_context(|| format!("preparing stage `{}`", inst.name))?,
+        }
+        units.push(unit);
+    }
+    Ok((units, done))
+}
+
+/// Removes what a dead run left in flight: its Slurm jobs are cancelled, unit
+/// folders without `done.json` deleted. Finished units stay to be committed.
+fn clean_leftovers(dirs: &Dirs, pipeline: &str) {
+    let jobs: Vec<String> = state::load_running(dirs, pipeline).into_values().filter_map(|r| r.job_id).collect();
+    if !jobs.is_empty() {
+        super::slurm::cancel(&jobs);
+    }
+    let _ = fs::remove_dir_all(dirs.running_dir(pipeline));
+    let Ok(rd) = fs::read_dir(dirs.tmp_dir()) else { return };
+    for e in rd.flatten() {
+        let dir = e.path();
+        let finished = |d: &Path| d.join("done.json").exists();
+        let shards: Vec<_> = fs::read_dir(&dir)
+            .map(|r| {
+                r.flatten()
+                    .map(|e| e.path())
+                    .filter(|p| p.is_dir() && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("shard-")))
+                    .collect()
+            })
+            .unwrap_or_default();
+        if shards.is_empty() {
+            if !finished(&dir) {
+                let _ = remove_any(&dir);
+            }
+        } else {
+            for s in shards.iter().filter(|s| !finished(s)) {
+                let _ = fs::remove_dir_all(s);
+            }
+        }
+    }
+}
+
+/// Merges a sharded instance's units (in the controller) and commits the result.
+fn commit(
+    p: &Pipeline,
+    inst: &Instance,
+    dirs: &Dirs,
+    ws: &Path,
+    job: &Job,
+    units: &[WorkUnit],
+    results: &BTreeMap<usize, Done>,
+) -> Result<StageState> {
+    let seconds: f64 = results.values().map(|d| d.seconds).sum();
+    let (outputs, metrics) = if units.len() == 1 {
+        (units[0].output_paths(inst), results[&0].metrics.clone())
+    } else {
+        let parts: Vec<ShardPart> = units
+            .iter()
+            .enumerate()
+            .map(|(k, u)| ShardPart { outputs: u.output_paths(inst), metrics: results[&k].metrics.clone() })
+            .collect();
+        let dir = units[0].dir.parent().expect("shards have a parent").join("merged");
+        let merged = WorkUnit { shard: None, dir, ..units[0].clone() };
+        merged.prepare(inst)?;
+        let outputs = merged.output_paths(inst);
+        let ctx = work::context(p, inst, &merged.workspace, &job.fingerprint, outputs.clone(), false);
+        let m = inst
+            .kind
+            .merge(&inst.params, &ctx, &parts)
+            .with_context(|| format!("stage `{}` ({}): merging {} shards", inst.name, inst.kind.kind(), units.len()))?;
+        let m = work::finite(m, &inst.name);
+        if let Some(path) = outputs.get("metrics") {
+            fs::write(path, serde_json::to_vec_pretty(&m)?)?;
+        }
+        (outputs, m)
+    };
+    for (name, path) in &outputs {
+        if !path.exists() {
+            return Err(anyhow!("stage `{}` ({}) did not write its output `{name}`", inst.name, inst.kind.kind()));
+        }
+    }
+    // 2. into the run cache
+    let cache = dirs.cache_dir(&job.fingerprint);
+    let partial = cache.with_extension("partial");
+    let _ = fs::remove_dir_all(&partial);
+    fs::create_dir_all(&partial)?;
+    for (name, path) in &outputs {
+        fs::rename(path, partial.join(name)).with_context(|| format!("moving output `{name}` into the run cache"))?;
+    }
+    let mut st = new_state(p, inst, job, BTreeMap::new(), metrics, seconds);
+    state::write_atomic(&partial.join("record.json"), &serde_json::to_vec_pretty(&st)?)?;
+    let _ = fs::remove_dir_all(&cache);
+    fs::rename(&partial, &cache)?;
+    // 3. into place, 4. state
+    materialize(inst, &cache, ws, &mut st)?;
+    let hashes: BTreeMap<&String, &String> = st.outputs.iter().map(|(n, r)| (n, &r.hash)).collect();
+    state::write_atomic(&cache.join("hashes.json"), &serde_json::to_vec(&hashes)?)?;
+    state::save_state(&dirs.state_file(&p.name, &inst.name), &st)?;
+    Ok(st)
 }
 
 fn outputs_of(inst: &Instance) -> BTreeMap<String, String> {
     inst.outputs.iter().map(|(n, (_, p))| (n.clone(), p.display().to_string())).collect()
 }
 
-fn skipped(inst: &Instance, because: &str) -> StageReport {
+fn skipped(inst: &Instance, reason: Dirty, error: String) -> StageReport {
     StageReport {
         stage: inst.name.clone(),
         kind: inst.kind.kind().into(),
         params: inst.params.json.clone(),
         status: Status::Skipped,
-        reason: Some(Dirty::UpstreamStale { upstream: because.into() }),
+        reason: Some(reason),
         restored: false,
+        adopted: false,
         seconds: 0.0,
         fingerprint: String::new(),
         metrics: Metrics::new(),
         outputs: outputs_of(inst),
-        error: Some(format!("upstream stage `{because}` did not succeed")),
+        error: Some(error),
     }
 }
 
@@ -406,6 +712,7 @@ fn report_of(
         status,
         reason,
         restored,
+        adopted: false,
         seconds,
         fingerprint: st.fingerprint.clone(),
         metrics: st.metrics.clone(),
@@ -414,125 +721,37 @@ fn report_of(
     }
 }
 
-/// Restores from the run cache or runs the stage, then commits. Returns the new state
-/// and whether it was a restore.
-fn execute(
-    p: &Pipeline,
-    inst: &Instance,
-    dirs: &Dirs,
-    ws: &Path,
-    job: &Job,
-    opts: &RunOptions,
-    forced: bool,
-) -> Result<(StageState, bool)> {
-    if is_source(inst) {
-        return run_source(p, inst, dirs, ws, job);
+/// The running record of one stage instance, removed when dropped (success or failure).
+struct Running {
+    path: std::path::PathBuf,
+}
+
+impl Running {
+    fn start(
+        dirs: &Dirs,
+        pipeline: &str,
+        stage: &str,
+        fp: &str,
+        executor: &str,
+        job_id: Option<String>,
+    ) -> Result<Self> {
+        let path = dirs.running_file(pipeline, stage);
+        let rec = state::RunningRecord {
+            stage: stage.into(),
+            fingerprint: fp.into(),
+            started_secs: super::clock::now_secs(),
+            executor: executor.into(),
+            job_id,
+        };
+        state::write_atomic(&path, &serde_json::to_vec(&rec)?)?;
+        Ok(Self { path })
     }
-    if !forced {
-        if let Some(st) = try_restore(p, inst, dirs, ws, job)? {
-            return Ok((st, true));
-        }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        let _ = fs::remove_file(&self.path);
     }
-    let tmp = dirs.tmp_dir().join(format!("{}-{}", job.fingerprint, state::file_safe(&inst.name)));
-    let _ = fs::remove_dir_all(&tmp);
-    fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    let mut outputs = BTreeMap::new();
-    for (name, (decl, _)) in &inst.outputs {
-        let path = tmp.join(name).join(decl.file.trim_end_matches('/').rsplit('/').next().unwrap_or(name));
-        if decl.is_dir() {
-            fs::create_dir_all(&path)?;
-        } else {
-            fs::create_dir_all(path.parent().expect("has parent"))?;
-        }
-        outputs.insert(name.clone(), path);
-    }
-    let mut inputs = BTreeMap::new();
-    for (name, refs) in &inst.inputs {
-        let paths = refs
-            .iter()
-            .map(|r| {
-                let up = p.get(&r.stage).expect("resolved");
-                ws.join(&up.outputs[&r.output].1)
-            })
-            .collect();
-        inputs.insert(name.clone(), paths);
-    }
-    let ctx = StageCtx {
-        stage: inst.name.clone(),
-        kind: inst.kind.kind(),
-        version: inst.kind.version(),
-        seed: p.seed,
-        pipeline: p.name.clone(),
-        workspace: ws.to_path_buf(),
-        fingerprint: job.fingerprint.clone(),
-        params_json: inst.params.json.clone(),
-        inputs,
-        input_stages: inst
-            .inputs
-            .iter()
-            .map(|(n, refs)| (n.clone(), refs.iter().map(|r| r.stage.clone()).collect()))
-            .collect(),
-        outputs: outputs.clone(),
-        show_progress: opts.show_progress,
-    };
-    let t0 = Instant::now();
-    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| inst.kind.run(&inst.params, &ctx)));
-    let seconds = t0.elapsed().as_secs_f64();
-    let metrics = match result {
-        Ok(Ok(mut m)) => {
-            // JSON has no NaN: a non-finite metric is dropped (with a warning), not recorded as null.
-            m.retain(|k, v| {
-                let ok = v.is_finite();
-                if !ok {
-                    eprintln!("warning: stage `{}`: metric `{k}` is {v}; not recorded", inst.name);
-                }
-                ok
-            });
-            m
-        }
-        Ok(Err(e)) => {
-            let _ = fs::remove_dir_all(&tmp);
-            return Err(e.context(format!("stage `{}` ({}) failed", inst.name, inst.kind.kind())));
-        }
-        Err(panic) => {
-            let _ = fs::remove_dir_all(&tmp);
-            let msg = panic
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_default();
-            return Err(anyhow!("stage `{}` ({}) panicked: {msg}", inst.name, inst.kind.kind()));
-        }
-    };
-    if let Some(m) = outputs.get("metrics") {
-        fs::write(m, serde_json::to_vec_pretty(&metrics)?)?;
-    }
-    for (name, path) in &outputs {
-        let empty_dir = path.is_dir() && fs::read_dir(path).map(|mut d| d.next().is_none()).unwrap_or(true);
-        if !path.exists() || empty_dir {
-            let _ = fs::remove_dir_all(&tmp);
-            return Err(anyhow!("stage `{}` ({}) did not write its output `{name}`", inst.name, inst.kind.kind()));
-        }
-    }
-    // 2. into the run cache
-    let cache = dirs.cache_dir(&job.fingerprint);
-    let partial = cache.with_extension("partial");
-    let _ = fs::remove_dir_all(&partial);
-    fs::create_dir_all(&partial)?;
-    for (name, path) in &outputs {
-        fs::rename(path, partial.join(name)).with_context(|| format!("moving output `{name}` into the run cache"))?;
-    }
-    let mut st = new_state(p, inst, job, BTreeMap::new(), metrics, seconds);
-    state::write_atomic(&partial.join("record.json"), &serde_json::to_vec_pretty(&st)?)?;
-    let _ = fs::remove_dir_all(&cache);
-    fs::rename(&partial, &cache)?;
-    let _ = fs::remove_dir_all(&tmp);
-    // 3. into place, 4. state
-    materialize(inst, &cache, ws, &mut st)?;
-    let hashes: BTreeMap<&String, &String> = st.outputs.iter().map(|(n, r)| (n, &r.hash)).collect();
-    state::write_atomic(&cache.join("hashes.json"), &serde_json::to_vec(&hashes)?)?;
-    state::save_state(&dirs.state_file(&p.name, &inst.name), &st)?;
-    Ok((st, false))
 }
 
 /// Puts every cached output at its final path, atomically per output, and records it.
@@ -635,7 +854,7 @@ fn new_state(
 }
 
 /// A `source` stage "runs" by hashing the external file.
-fn run_source(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job) -> Result<(StageState, bool)> {
+fn run_source(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job) -> Result<StageState> {
     let (_, rel) = &inst.outputs["data"];
     let abs = ws.join(rel);
     if !abs.exists() {
@@ -648,7 +867,7 @@ fn run_source(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job) 
     let st =
         new_state(p, inst, job, outputs, Metrics::from([("bytes".into(), bytes as f64)]), t0.elapsed().as_secs_f64());
     state::save_state(&dirs.state_file(&p.name, &inst.name), &st)?;
-    Ok((st, false))
+    Ok(st)
 }
 
 /// `pipeline status`: every instance, fresh or the first reason it is stale.

@@ -19,6 +19,20 @@ pub struct RunLock {
 }
 
 impl RunLock {
+    /// The pid of the process holding the lock, or `None` if nobody holds it.
+    /// Takes and drops the lock when it is free, so it never blocks.
+    pub fn holder(path: &Path) -> Option<String> {
+        let mut file = OpenOptions::new().read(true).open(path).ok()?;
+        match file.try_lock() {
+            Ok(()) => None,
+            Err(_) => {
+                let mut pid = String::new();
+                let _ = file.read_to_string(&mut pid);
+                Some(pid.trim().to_string())
+            }
+        }
+    }
+
     pub fn acquire(path: &Path) -> Result<Self, LockError> {
         let io = |source| LockError::Io { path: path.display().to_string(), source };
         if let Some(dir) = path.parent() {

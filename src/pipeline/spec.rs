@@ -13,9 +13,9 @@ use indexmap::IndexMap;
 use serde::Deserialize;
 use toml::Spanned;
 
+use super::params::RawParams;
+use super::stage::{BoundParams, DynStage, OutputDecl, OutputRoot, Registry, Resources};
 use super::suggest::did_you_mean;
-use crate::stages::params::RawParams;
-use crate::stages::{self, BoundParams, DynStage, OutputDecl, OutputRoot};
 
 /// An error in a pipeline file, with the place it points at.
 #[derive(Debug, Clone, thiserror::Error)]
@@ -64,6 +64,39 @@ struct RawPipeline {
     description: Option<String>,
     #[serde(default)]
     stages: IndexMap<String, Spanned<RawStage>>,
+    #[serde(default)]
+    executor: Option<ExecutorConfig>,
+}
+
+/// Where ready stages run: the `[executor]` table of a pipeline file
+/// (`pipeline run --executor` overrides `kind`).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExecutorConfig {
+    #[serde(default)]
+    pub kind: ExecutorKind,
+    /// `sbatch --partition`.
+    #[serde(default)]
+    pub partition: Option<String>,
+    /// `sbatch --account`.
+    #[serde(default)]
+    pub account: Option<String>,
+    /// Default `sbatch --time` (Slurm's formats, e.g. `"02:00:00"`) for stages without `resources.time_min`.
+    #[serde(default)]
+    pub time: Option<String>,
+    /// Further `sbatch` arguments, verbatim (e.g. `["--qos=short"]`).
+    #[serde(default)]
+    pub extra_args: Vec<String>,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ExecutorKind {
+    /// Threads on this machine.
+    #[default]
+    Local,
+    /// Slurm jobs (sbatch, job arrays) on a filesystem the nodes share.
+    Slurm,
 }
 
 #[derive(Deserialize)]
@@ -79,6 +112,9 @@ struct RawStage {
     /// Output path overrides, relative to the workspace.
     #[serde(default)]
     outputs: IndexMap<String, Spanned<String>>,
+    /// Cluster resources (`cpus`, `mem_gb`, `time_min`) over the kind's defaults.
+    #[serde(default)]
+    resources: Option<Spanned<toml::Table>>,
 }
 
 #[derive(Deserialize, Clone)]
@@ -109,6 +145,8 @@ pub struct Instance {
     pub outputs: BTreeMap<String, (OutputDecl, PathBuf)>,
     /// Matrix values of this instance, key → value.
     pub matrix: BTreeMap<String, toml::Value>,
+    /// What a cluster job of this instance asks for (not part of the fingerprint).
+    pub resources: Resources,
 }
 
 pub struct Pipeline {
@@ -120,6 +158,10 @@ pub struct Pipeline {
     pub file_hash: String,
     /// Instances in a dependency order (upstream first; file order among equals).
     pub instances: Vec<Instance>,
+    /// The `[executor]` table (defaults: local).
+    pub executor: ExecutorConfig,
+    /// The `--set` overrides it was loaded with (a cluster worker loads it the same way).
+    pub overrides: Vec<Override>,
 }
 
 impl Pipeline {
@@ -167,14 +209,15 @@ fn value_label(v: &toml::Value) -> String {
     }
 }
 
-/// Reads and validates a pipeline file with overrides. Nothing is written.
-pub fn load(file: &Path, overrides: &[Override]) -> Result<Pipeline, SpecError> {
+/// Reads and validates a pipeline file with overrides against the stage kinds
+/// in `kinds`. Nothing is written.
+pub fn load(file: &Path, overrides: &[Override], kinds: &'static Registry) -> Result<Pipeline, SpecError> {
     let src =
         std::fs::read_to_string(file).map_err(|e| SpecError::plain(file, format!("cannot read pipeline file: {e}")))?;
-    parse(file, &src, overrides)
+    parse(file, &src, overrides, kinds)
 }
 
-pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline, SpecError> {
+pub fn parse(file: &Path, src: &str, overrides: &[Override], kinds: &'static Registry) -> Result<Pipeline, SpecError> {
     let err = |span: Option<Range<usize>>, msg: String| SpecError::at(file, src, span, msg);
     let raw: RawPipeline = toml::from_str(src).map_err(|e| {
         let msg = e.message().trim().replace('\n', " ");
@@ -185,7 +228,6 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
     if raw.name.get_ref().is_empty() || raw.name.get_ref().contains(['/', '\\']) {
         return Err(err(Some(raw.name.span()), "`name` must be a non-empty name without slashes".into()));
     }
-    let kinds = stages::registry();
     let kind_names: Vec<&str> = kinds.iter().map(|k| k.kind()).collect();
 
     // Overrides must name a stage (or instance) and are checked like file values.
@@ -347,6 +389,23 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
                 };
                 outputs.insert(d.name.to_string(), (d, path));
             }
+            let mut resources = kind.resources(&bound);
+            if let Some(table) = &st.resources {
+                let mut merged = match toml::Value::try_from(resources) {
+                    Ok(toml::Value::Table(t)) => t,
+                    _ => toml::Table::new(),
+                };
+                merged.extend(table.get_ref().clone());
+                resources = toml::Value::Table(merged).try_into::<Resources>().map_err(|e| {
+                    err(Some(table.span()), format!("stage `{name}`: invalid `resources`: {}", e.to_string().trim()))
+                })?;
+                if resources.cpus == 0 || !(resources.mem_gb > 0.0) || resources.time_min == Some(0) {
+                    return Err(err(
+                        Some(table.span()),
+                        format!("stage `{name}`: `resources` needs cpus ≥ 1, mem_gb > 0 and time_min ≥ 1"),
+                    ));
+                }
+            }
             stage_spans.insert(name.clone(), st.kind.span());
             instances.push(Instance {
                 name,
@@ -356,6 +415,7 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
                 inputs,
                 outputs,
                 matrix: combo.into_iter().collect(),
+                resources,
             });
         }
     }
@@ -430,25 +490,36 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
         instances[idx].inputs = resolved;
     }
 
-    // Two instances may not write the same path (nor one inside another's folder).
+    // Two instances may not write the same path (nor one inside another's folder),
+    // and no stage may write a file a `source` reads. A `source` writes nothing,
+    // so any number of them may name the same file.
     let mut seen: BTreeMap<PathBuf, String> = BTreeMap::new();
-    for inst in &instances {
-        for (oname, (_, path)) in &inst.outputs {
-            let here = format!("{}.{}", inst.name, oname);
-            for (p, who) in &seen {
-                if p == path || p.starts_with(path) || path.starts_with(p) {
-                    return Err(err(
-                        stage_spans.get(&inst.name).cloned(),
-                        format!(
-                            "stage `{}` writes `{}`, which stage output `{who}` also writes (`{}`)",
-                            inst.name,
-                            path.display(),
-                            p.display()
-                        ),
-                    ));
-                }
+    let written = instances
+        .iter()
+        .flat_map(|i| i.outputs.iter().map(move |(o, (d, p))| (i, o, d, p)))
+        .filter(|(_, _, d, _)| d.root != OutputRoot::External);
+    let read = instances
+        .iter()
+        .flat_map(|i| i.outputs.iter().map(move |(o, (d, p))| (i, o, d, p)))
+        .filter(|(_, _, d, _)| d.root == OutputRoot::External);
+    for (inst, oname, decl, path) in written.chain(read) {
+        let source = decl.root == OutputRoot::External;
+        for (p, who) in &seen {
+            if p == path || p.starts_with(path) || path.starts_with(p) {
+                let verb = if source { "reads as a source" } else { "writes" };
+                return Err(err(
+                    stage_spans.get(&inst.name).cloned(),
+                    format!(
+                        "stage `{}` {verb} `{}`, which stage output `{who}` also writes (`{}`)",
+                        inst.name,
+                        path.display(),
+                        p.display()
+                    ),
+                ));
             }
-            seen.insert(path.clone(), here);
+        }
+        if !source {
+            seen.insert(path.clone(), format!("{}.{}", inst.name, oname));
         }
     }
 
@@ -463,6 +534,8 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override]) -> Result<Pipeline,
         file: file.to_path_buf(),
         file_hash: blake3::hash(src.as_bytes()).to_hex().to_string(),
         instances,
+        executor: raw.executor.unwrap_or_default(),
+        overrides: overrides.to_vec(),
     })
 }
 

@@ -21,7 +21,7 @@ use std::time::UNIX_EPOCH;
 
 use serde::{Deserialize, Serialize};
 
-use crate::stages::Metrics;
+use super::stage::Metrics;
 
 /// Size and modification time of one file: the cheap freshness check.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -89,6 +89,7 @@ pub enum Dirty {
     OutputModified { output: String, path: String },
     SourceChanged { path: String },
     Forced,
+    Cancelled,
 }
 
 impl std::fmt::Display for Dirty {
@@ -108,6 +109,7 @@ impl std::fmt::Display for Dirty {
             Dirty::OutputModified { output, path } => write!(f, "output `{output}` was modified ({path})"),
             Dirty::SourceChanged { path } => write!(f, "source file changed ({path})"),
             Dirty::Forced => write!(f, "forced"),
+            Dirty::Cancelled => write!(f, "the run was cancelled"),
         }
     }
 }
@@ -179,11 +181,115 @@ pub fn stamps(root: &Path) -> std::io::Result<Vec<FileStamp>> {
         .collect()
 }
 
-/// BLAKE3 of a file (memory-mapped, multi-threaded for large files).
+/// Content identity of a file: BLAKE3 of what it holds, not of how it was made.
+///
+/// | file | hashed |
+/// |---|---|
+/// | Parquet (`PAR1` at both ends, whatever its name) | the data pages, the schema, the row count and every key-value pair except the `gaitlab.` provenance keys (commit, crate and kind version, fingerprint, params, stage); `gaitlab.units` is kept |
+/// | `metrics.json` (`metrics` in the run cache) | the metrics without the wall-clock timing ones ([`is_timing_metric`]) |
+/// | anything else | every byte |
+///
+/// So a rerun after a commit that writes equal data has an equal hash, and its
+/// downstream stays fresh. A file that does not parse as what its name says is
+/// hashed byte for byte.
 pub fn hash_file(path: &Path) -> std::io::Result<blake3::Hash> {
+    // Decided by content, not by name: in the run cache an output is stored under
+    // its output name (`data`, `metrics`), not its file name.
+    let name = path.file_name().and_then(|s| s.to_str()).unwrap_or("");
+    if name == "metrics.json" || name == "metrics" {
+        let bytes = fs::read(path)?;
+        if let Ok(mut m) = serde_json::from_slice::<BTreeMap<String, serde_json::Value>>(&bytes) {
+            m.retain(|k, _| !is_timing_metric(k));
+            let mut h = blake3::Hasher::new();
+            h.update(b"gaitlab metrics identity v1\0");
+            h.update(&serde_json::to_vec(&m).expect("metrics serialise"));
+            return Ok(h.finalize());
+        }
+        return Ok(blake3::hash(&bytes));
+    }
+    if is_parquet(path)? {
+        let bytes = fs::read(path)?;
+        if let Some(h) = parquet_identity(&bytes) {
+            return Ok(h);
+        }
+        return Ok(blake3::hash(&bytes));
+    }
     let mut h = blake3::Hasher::new();
     h.update_mmap_rayon(path)?;
     Ok(h.finalize())
+}
+
+/// `PAR1` at both ends.
+fn is_parquet(path: &Path) -> std::io::Result<bool> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = fs::File::open(path)?;
+    let len = f.metadata()?.len();
+    if len < 12 {
+        return Ok(false);
+    }
+    let (mut head, mut tail) = ([0u8; 4], [0u8; 4]);
+    f.read_exact(&mut head)?;
+    f.seek(SeekFrom::End(-4))?;
+    f.read_exact(&mut tail)?;
+    Ok(&head == b"PAR1" && &tail == b"PAR1")
+}
+
+/// Provenance keys our writer puts in Parquet footers that describe how a file was made.
+const PROVENANCE_PREFIX: &str = "gaitlab.";
+/// Provenance-prefixed keys that describe the content and stay in its identity.
+const CONTENT_KEYS: &[&str] = &["gaitlab.units"];
+
+/// The content identity of a Parquet file, or `None` if it is not one.
+///
+/// A Parquet file is `PAR1`, the column chunks, the footer (thrift metadata),
+/// its length (u32 LE) and `PAR1`. The chunks come before the footer and do not
+/// depend on the key-value metadata in it, so they are hashed as bytes; of the
+/// footer only the schema, the row count and the non-provenance key-value pairs.
+fn parquet_identity(bytes: &[u8]) -> Option<blake3::Hash> {
+    let n = bytes.len();
+    if n < 12 || &bytes[..4] != b"PAR1" || &bytes[n - 4..] != b"PAR1" {
+        return None;
+    }
+    let footer_len = u32::from_le_bytes(bytes[n - 8..n - 4].try_into().ok()?) as usize;
+    let footer_start = n.checked_sub(8 + footer_len)?;
+    if footer_start < 4 {
+        return None;
+    }
+    let meta = parquet::file::metadata::ParquetMetaDataReader::decode_metadata(&bytes[footer_start..n - 8]).ok()?;
+    let fm = meta.file_metadata();
+    let mut schema = Vec::new();
+    parquet::schema::printer::print_schema(&mut schema, fm.schema());
+    let mut kv: Vec<(&str, &str)> = fm
+        .key_value_metadata()
+        .map(|v| {
+            v.iter()
+                .filter(|k| !k.key.starts_with(PROVENANCE_PREFIX) || CONTENT_KEYS.contains(&k.key.as_str()))
+                .map(|k| (k.key.as_str(), k.value.as_deref().unwrap_or("")))
+                .collect()
+        })
+        .unwrap_or_default();
+    kv.sort();
+    let mut h = blake3::Hasher::new();
+    h.update(b"gaitlab parquet identity v1\0");
+    h.update(&(footer_start as u64).to_le_bytes());
+    h.update(&bytes[..footer_start]);
+    h.update(&schema);
+    h.update(&fm.num_rows().to_le_bytes());
+    for (k, v) in kv {
+        h.update(&(k.len() as u64).to_le_bytes());
+        h.update(k.as_bytes());
+        h.update(&(v.len() as u64).to_le_bytes());
+        h.update(v.as_bytes());
+    }
+    Some(h.finalize())
+}
+
+/// True for metrics measured on the wall clock (`wall_seconds`, `fit_seconds`,
+/// `sim_seconds_per_wall_second`, …): they differ between equal reruns, so they
+/// stay out of content identity (and reports show them only as run facts).
+/// `sim_seconds` (simulated time) is not one.
+pub fn is_timing_metric(name: &str) -> bool {
+    name.contains("wall") || name == "fit_seconds" || name.ends_with("_fit_seconds") || name == "elapsed_seconds"
 }
 
 /// Content hash of a file, or of a directory as the hash of its (path, file hash) list.
@@ -246,6 +352,43 @@ impl Dirs {
     pub fn lock_file(&self) -> PathBuf {
         self.root.join("lock")
     }
+    /// Stage instances a run is working on right now (see [`RunningRecord`]).
+    pub fn running_dir(&self, pipeline: &str) -> PathBuf {
+        self.root.join("running").join(pipeline)
+    }
+    pub fn running_file(&self, pipeline: &str, stage: &str) -> PathBuf {
+        self.running_dir(pipeline).join(format!("{}.json", file_safe(stage)))
+    }
+}
+
+/// A stage instance that a run has started and not yet committed: written when
+/// it starts, removed when it ends, so `status` can show it while the lock
+/// holder works. Only meaningful while the workspace lock is held.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunningRecord {
+    pub stage: String,
+    pub fingerprint: String,
+    /// Seconds since the epoch.
+    pub started_secs: u64,
+    /// Which executor runs it (`local`, `slurm`).
+    pub executor: String,
+    /// The Slurm job (`1234` or `1234_5` for an array task), when there is one.
+    #[serde(default)]
+    pub job_id: Option<String>,
+}
+
+/// Every running record of a pipeline, by stage name.
+pub fn load_running(dirs: &Dirs, pipeline: &str) -> BTreeMap<String, RunningRecord> {
+    let mut out = BTreeMap::new();
+    let Ok(rd) = fs::read_dir(dirs.running_dir(pipeline)) else { return out };
+    for e in rd.flatten() {
+        if let Ok(r) =
+            fs::read(e.path()).map_err(|_| ()).and_then(|b| serde_json::from_slice::<RunningRecord>(&b).map_err(|_| ()))
+        {
+            out.insert(r.stage.clone(), r);
+        }
+    }
+    out
 }
 
 /// A stage name as a file name (`@` and `,` are fine on every filesystem we target; `/` is not).

@@ -10,8 +10,8 @@ use serde::{Deserialize, Serialize};
 
 use super::executor::StageReport;
 use super::spec::Override;
+use super::stage::Metrics;
 use super::state::{write_atomic, Dirs};
-use crate::stages::Metrics;
 
 /// The workspace's git commit, if it is a git checkout.
 pub fn git_commit(dir: &Path) -> Option<String> {
@@ -65,6 +65,11 @@ pub struct RunRecord {
 }
 
 impl RunRecord {
+    /// What a user calls an experiment: a run that ran or failed something, or
+    /// one that did not finish. No-op runs (everything cached) are not.
+    pub fn is_experiment(&self) -> bool {
+        self.ran + self.failed > 0 || self.finished_at.is_none()
+    }
     pub fn path(dirs: &Dirs, id: &str) -> PathBuf {
         dirs.runs_dir().join(format!("{id}.json"))
     }
@@ -122,7 +127,8 @@ pub fn load_all(dirs: &Dirs) -> Vec<RunRecord> {
     out
 }
 
-/// Finds a run by id, unique id prefix, or `latest` / `latest~N`.
+/// Finds a run by id or unique id prefix (any run), or `latest` / `latest~N`
+/// (counted over experiments, the runs `runs list` shows).
 pub fn find(dirs: &Dirs, id: &str) -> Result<RunRecord> {
     let all = load_all(dirs);
     if all.is_empty() {
@@ -130,17 +136,18 @@ pub fn find(dirs: &Dirs, id: &str) -> Result<RunRecord> {
     }
     if let Some(rest) = id.strip_prefix("latest") {
         let back: usize = rest.strip_prefix('~').map(|n| n.parse().unwrap_or(usize::MAX)).unwrap_or(0);
-        return all
+        let exps: Vec<&RunRecord> = all.iter().filter(|r| r.is_experiment()).collect();
+        return exps
             .iter()
             .rev()
             .nth(back)
-            .cloned()
-            .ok_or_else(|| anyhow!("only {} runs recorded; `{id}` does not exist", all.len()));
+            .map(|r| (*r).clone())
+            .ok_or_else(|| anyhow!("only {} runs that ran something are recorded; `{id}` does not exist", exps.len()));
     }
     let hits: Vec<&RunRecord> = all.iter().filter(|r| r.run_id.starts_with(id)).collect();
     match hits.as_slice() {
         [one] => Ok((*one).clone()),
-        [] => Err(anyhow!("no run `{id}` (see `pipeline runs list`)")),
+        [] => Err(anyhow!("no run `{id}` (see `pipeline runs list --all`)")),
         many => Err(anyhow!(
             "run id `{id}` is ambiguous: {}",
             many.iter().map(|r| r.run_id.as_str()).collect::<Vec<_>>().join(", ")
@@ -220,12 +227,15 @@ pub enum DiffRow {
     Metric { stage: String, metric: String, a: Option<f64>, b: Option<f64> },
 }
 
-pub fn diff(a: &RunRecord, b: &RunRecord) -> Vec<DiffRow> {
+/// Changed parameters and metrics of the stages both runs have. With `all`, also
+/// the stages only one run has and the wall-clock timing metrics.
+pub fn diff(a: &RunRecord, b: &RunRecord, all: bool) -> Vec<DiffRow> {
     let by = |r: &RunRecord| -> BTreeMap<String, StageRecord> {
         r.stages.iter().map(|s| (s.stage.clone(), s.clone())).collect()
     };
     let (sa, sb) = (by(a), by(b));
-    let names: BTreeSet<&String> = sa.keys().chain(sb.keys()).collect();
+    let names: BTreeSet<&String> =
+        sa.keys().chain(sb.keys()).filter(|n| all || (sa.contains_key(*n) && sb.contains_key(*n))).collect();
     let mut rows = Vec::new();
     for n in names {
         let (x, y) = (sa.get(n), sb.get(n));
@@ -243,7 +253,8 @@ pub fn diff(a: &RunRecord, b: &RunRecord) -> Vec<DiffRow> {
         let empty_m = Metrics::new();
         let mx = x.map(|s| &s.metrics).unwrap_or(&empty_m);
         let my = y.map(|s| &s.metrics).unwrap_or(&empty_m);
-        let mkeys: BTreeSet<&String> = mx.keys().chain(my.keys()).collect();
+        let mkeys: BTreeSet<&String> =
+            mx.keys().chain(my.keys()).filter(|k| all || !super::state::is_timing_metric(k)).collect();
         for k in mkeys {
             let (vx, vy) = (mx.get(k).copied(), my.get(k).copied());
             if vx != vy {
@@ -254,9 +265,25 @@ pub fn diff(a: &RunRecord, b: &RunRecord) -> Vec<DiffRow> {
     rows
 }
 
+/// Stages only one of the two runs has: (only in a, only in b).
+fn one_sided(a: &RunRecord, b: &RunRecord) -> (usize, usize) {
+    let na: BTreeSet<&String> = a.stages.iter().map(|s| &s.stage).collect();
+    let nb: BTreeSet<&String> = b.stages.iter().map(|s| &s.stage).collect();
+    (na.difference(&nb).count(), nb.difference(&na).count())
+}
+
 /// The diff as an aligned text table, or a Markdown table with `md`.
-pub fn diff_table(a: &RunRecord, b: &RunRecord, md: bool) -> String {
-    let rows = diff(a, b);
+pub fn diff_table(a: &RunRecord, b: &RunRecord, md: bool, all: bool) -> String {
+    let rows = diff(a, b, all);
+    let (only_a, only_b) = one_sided(a, b);
+    let note = if all || only_a + only_b == 0 {
+        String::new()
+    } else {
+        format!(
+            "({only_a} stages only in {}, {only_b} only in {}: not compared; --all compares them)\n",
+            a.run_id, b.run_id
+        )
+    };
     let opt = |v: Option<f64>| v.map(fmt_num).unwrap_or_else(|| "-".into());
     let mut table: Vec<[String; 6]> = Vec::new();
     for r in &rows {
@@ -275,14 +302,14 @@ pub fn diff_table(a: &RunRecord, b: &RunRecord, md: bool) -> String {
     }
     let head = ["", "stage", "name", a.run_id.as_str(), b.run_id.as_str(), "Δ"].map(String::from);
     if table.is_empty() {
-        return format!("runs {} and {} have the same parameters and metrics\n", a.run_id, b.run_id);
+        return format!("runs {} and {} have the same parameters and metrics\n{note}", a.run_id, b.run_id);
     }
     if md {
         let mut s = format!("| {} |\n|{}\n", head.join(" | "), "---|".repeat(6));
         for r in &table {
             s.push_str(&format!("| {} |\n", r.iter().map(|c| c.replace('|', "\\|")).collect::<Vec<_>>().join(" | ")));
         }
-        s
+        s + &note
     } else {
         let widths: Vec<usize> = (0..6)
             .map(|i| table.iter().chain(std::iter::once(&head)).map(|r| r[i].chars().count()).max().unwrap_or(0))
@@ -295,7 +322,7 @@ pub fn diff_table(a: &RunRecord, b: &RunRecord, md: bool) -> String {
         for r in &table {
             s.push_str(&line(r));
         }
-        s
+        s + &note
     }
 }
 

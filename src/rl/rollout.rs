@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use super::actor_critic::PolicyFile;
 use super::task::{SimStep, Task};
-use crate::pipeline::context::derive_seed;
+use crate::seed::derive_seed;
 use crate::sim::stepping::SteppingConfig;
 
 /// How exploration actions are drawn.

@@ -12,63 +12,18 @@ use anyhow::{bail, Context};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
-use super::gpc_train::{
-    check_common, feature_rows, fit_classifier, labels, resolve_features, scores, GpcKernel, GpcParams,
-};
+use super::gpc_train::{check_common, feature_rows, fit_classifier, labels, resolve_features, scores, GpcParams};
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
-use crate::gp::{Likelihood, Method};
-use crate::pipeline::context::derive_seed;
+use crate::seed::derive_seed;
 
 crate::stage_params! {
     pub struct GpcCvParams {
-        /// Label column: ±1, 0/1 or boolean (+1 = true = 1).
-        label: String, unit "";
-        /// Feature columns; empty = the `gpc_train` default (numeric, non-boolean, not excluded, no success_/outcome_/meta_ prefix).
-        features: Vec<String> = Vec::new(), unit "";
-        /// Columns never used as default features.
-        exclude: Vec<String> = Vec::new(), unit "";
-        /// `laplace` or `ep` (probit only).
-        method: Method = Method::Laplace, unit "";
-        /// `probit` or `logit` (Laplace only).
-        likelihood: Likelihood = Likelihood::Probit, unit "";
-        /// `se_iso` or `se_ard`.
-        kernel: GpcKernel = GpcKernel::SeIso, unit "";
-        /// Length scale ℓ: start or fixed value.
-        length_scale: f64 = 1.0, unit "standardised input units";
-        /// Signal variance sf²: start or fixed value.
-        signal_variance: f64 = 1.0, unit "latent units²";
-        /// Optimise hyperparameters in every fold.
-        optimize: bool = true, unit "";
-        /// Extra seeded random starts per fold.
-        restarts: usize = 0, unit "";
-        /// Standardise features (per fold, with that fold's training rows).
-        standardize: bool = true, unit "";
-        /// Use at most this many training rows per fold (first rows of the fold's training set); none = all.
-        max_train: Option<usize> = None, unit "rows";
+        ..classifier: GpcParams;
         /// Number of folds (≥ 2).
         folds: usize = 5, unit "";
         /// Seed of the fold assignment, mixed with the pipeline seed.
         seed: u64 = 0, unit "";
-    }
-}
-
-impl GpcCvParams {
-    fn train_params(&self) -> GpcParams {
-        GpcParams {
-            label: self.label.clone(),
-            features: self.features.clone(),
-            exclude: self.exclude.clone(),
-            method: self.method,
-            likelihood: self.likelihood,
-            kernel: self.kernel,
-            length_scale: self.length_scale,
-            signal_variance: self.signal_variance,
-            optimize: self.optimize,
-            restarts: self.restarts,
-            standardize: self.standardize,
-            max_train: self.max_train,
-        }
     }
 }
 
@@ -92,7 +47,7 @@ pub struct GpcCv;
 
 impl Stage for GpcCv {
     const KIND: &'static str = "gpc_cv";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     const DOC: &'static str =
         "k-fold cross-validation of the GP classifier: per-fold table, mean/std accuracy, bits, LML";
     type Params = GpcCvParams;
@@ -103,7 +58,7 @@ impl Stage for GpcCv {
         vec![OutputDecl::dataset(
             "folds",
             "folds.parquet",
-            "fold, train_rows, test_rows, lml, accuracy, info_bits, brier, length_scale, signal_variance, evaluations, fit_seconds",
+            "fold, train_rows, test_rows, lml, accuracy, info_bits, brier, length_scale, signal_variance, evaluations",
         )]
     }
     fn check(p: &GpcCvParams) -> Result<(), super::params::ParamError> {
@@ -113,15 +68,15 @@ impl Stage for GpcCv {
                 message: format!("invalid value {} for parameter `folds`: expected at least 2", p.folds),
             });
         }
-        check_common(&p.train_params())
+        check_common(&p.classifier)
     }
     fn run(p: &GpcCvParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
-        let tp = p.train_params();
+        let tp = &p.classifier;
         let path = ctx.input("train")?;
         let df = data::read_table(path)?;
-        let features = resolve_features(&df, path, &tp)?;
+        let features = resolve_features(&df, path, tp)?;
         let x = feature_rows(&df, path, &features)?;
-        let y = labels(&df, path, &p.label)?;
+        let y = labels(&df, path, &tp.label)?;
         if x.len() < p.folds {
             bail!("{}: {} rows cannot make {} folds", path.display(), x.len(), p.folds);
         }
@@ -139,13 +94,20 @@ impl Stage for GpcCv {
                     ytr.push(y[i]);
                 }
             }
-            if let Some(cap) = p.max_train {
-                xtr.truncate(cap);
-                ytr.truncate(cap);
+            if let Some(cap) = tp.max_train.filter(|&c| c < xtr.len()) {
+                // A seeded random subset of the fold's training rows, as `gpc_train` takes.
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(derive_seed(
+                    ctx.stream_seed("gpc_cv:max_train"),
+                    &format!("fold{k}"),
+                ));
+                let mut keep = rand::seq::index::sample(&mut rng, xtr.len(), cap).into_vec();
+                keep.sort_unstable();
+                xtr = keep.iter().map(|&i| xtr[i].clone()).collect();
+                ytr = keep.iter().map(|&i| ytr[i]).collect();
             }
             let t0 = Instant::now();
             let seed = derive_seed(ctx.stream_seed("gpc_restarts"), &format!("fold{k}"));
-            let (model, fit) = fit_classifier(&tp, &features, &xtr, &ytr, seed)
+            let (model, fit) = fit_classifier(tp, &features, &xtr, &ytr, seed)
                 .with_context(|| format!("fold {k} of {}", path.display()))?;
             let secs = t0.elapsed().as_secs_f64();
             let s = scores(&model.predict_proba(&xte), &yte);
@@ -176,8 +138,10 @@ impl Stage for GpcCv {
             ("cv_info_bits_mean".into(), mean(&cols[4])),
             ("cv_brier_mean".into(), mean(&cols[5])),
             ("cv_lml_mean".into(), mean(&cols[2])),
+            // Wall-clock time stays out of the table, whose bytes must not change between equal reruns.
+            ("fit_seconds".into(), cols[9].iter().sum()),
         ]);
-        let [tr, te, lml, acc, bits, brier, ell, sf2, ev, secs] = cols;
+        let [tr, te, lml, acc, bits, brier, ell, sf2, ev, _secs] = cols;
         let t = Table::new()
             .i64("fold", "", (0..p.folds as i64).collect())
             .i64("train_rows", "rows", tr.iter().map(|v| *v as i64).collect())
@@ -188,8 +152,7 @@ impl Stage for GpcCv {
             .f64("brier", "1", brier)
             .f64("length_scale", "standardised input units", ell)
             .f64("signal_variance", "1", sf2)
-            .i64("evaluations", "", ev.iter().map(|v| *v as i64).collect())
-            .f64("fit_seconds", "s", secs);
+            .i64("evaluations", "", ev.iter().map(|v| *v as i64).collect());
         data::write_parquet(ctx.output("folds")?, &t, &ctx.file_meta())?;
         Ok(metrics)
     }

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
 use crate::gp::{self, GpcConfig, GpcModel, Inputs, Kernel, KernelKind, Likelihood, Method, Standardizer};
-use crate::pipeline::context::derive_seed;
+use crate::seed::derive_seed;
 
 /// Column-name prefixes never used as default features.
 pub const EXCLUDED_PREFIXES: [&str; 3] = ["success_", "outcome_", "meta_"];

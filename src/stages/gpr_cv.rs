@@ -8,60 +8,16 @@ use anyhow::{bail, Context};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
-use super::gpr_train::{
-    check_gpr, fit_regressor, read_regression_data, rmse_nlpd, GprKernel, GprParams, LinearBaseline,
-};
+use super::gpr_train::{check_gpr, fit_regressor, read_regression_data, rmse_nlpd, GprParams, LinearBaseline};
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
-use crate::pipeline::context::derive_seed;
+use crate::seed::derive_seed;
 
 crate::stage_params! {
     pub struct GprCvParams {
-        /// Target columns; one GP each.
-        targets: Vec<String>, unit "";
-        /// Input columns; empty = the `gpr_train` default.
-        features: Vec<String> = Vec::new(), unit "";
-        /// Columns never used as default features.
-        exclude: Vec<String> = Vec::new(), unit "";
-        /// `se_ard_noise` or `se_iso_noise`.
-        kernel: GprKernel = GprKernel::SeArdNoise, unit "";
-        /// Standardise each target before fitting.
-        normalize_y: bool = true, unit "";
-        /// Maximise the log marginal likelihood in every fold.
-        optimize: bool = true, unit "";
-        /// Extra seeded random starts per fold.
-        restarts: usize = 0, unit "";
-        /// Standardise inputs (per fold).
-        standardize: bool = true, unit "";
-        /// Initial length scale.
-        length_scale: f64 = 1.0, unit "standardised input units";
-        /// Initial signal variance v0.
-        signal_variance: f64 = 1.0, unit "target units²";
-        /// Initial noise variance v1.
-        noise_variance: f64 = 0.1, unit "target units²";
-        /// Number of folds (≥ 2).
+        ..regressor: GprParams;
+        /// Number of folds (≥ 2). The fold assignment is seeded by `seed` too.
         folds: usize = 5, unit "";
-        /// Seed of the fold assignment, mixed with the pipeline seed.
-        seed: u64 = 0, unit "";
-    }
-}
-
-impl GprCvParams {
-    fn train_params(&self) -> GprParams {
-        GprParams {
-            targets: self.targets.clone(),
-            features: self.features.clone(),
-            exclude: self.exclude.clone(),
-            kernel: self.kernel,
-            normalize_y: self.normalize_y,
-            optimize: self.optimize,
-            restarts: self.restarts,
-            standardize: self.standardize,
-            length_scale: self.length_scale,
-            signal_variance: self.signal_variance,
-            noise_variance: self.noise_variance,
-            seed: self.seed,
-        }
     }
 }
 
@@ -90,22 +46,22 @@ impl Stage for GprCv {
                 message: format!("invalid value {} for parameter `folds`: expected at least 2", p.folds),
             });
         }
-        check_gpr(&p.train_params())
+        check_gpr(&p.regressor)
     }
     fn run(p: &GprCvParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
-        let tp = p.train_params();
+        let tp = &p.regressor;
         let (features, x, ys) = read_regression_data(ctx.input_list("train"), &tp)?;
         if x.len() < 2 * p.folds {
             bail!("{} rows cannot make {} folds of at least two rows", x.len(), p.folds);
         }
         let mut idx: Vec<usize> = (0..x.len()).collect();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(derive_seed(ctx.seed, &format!("gpr_cv:{}", p.seed)));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(derive_seed(ctx.seed, &format!("gpr_cv:{}", tp.seed)));
         idx.shuffle(&mut rng);
         let mut fold = vec![0; x.len()];
         for (k, i) in idx.iter().enumerate() {
             fold[*i] = k % p.folds;
         }
-        let nt = p.targets.len();
+        let nt = tp.targets.len();
         let (mut c_fold, mut c_tgt, mut c_tr, mut c_te) = (vec![], vec![], vec![], vec![]);
         let mut c_vals: [Vec<f64>; 5] = Default::default();
         let pb = ctx.progress(p.folds as u64, "folds");
@@ -118,7 +74,7 @@ impl Stage for GprCv {
             let seed = derive_seed(ctx.stream_seed("gpr_restarts"), &format!("fold{k}"));
             let (model, m) = fit_regressor(&tp, &features, &xtr, &ytr, seed).with_context(|| format!("fold {k}"))?;
             let preds: Vec<Vec<(f64, f64)>> = xte.iter().map(|z| model.predict(z)).collect();
-            for (t, name) in p.targets.iter().enumerate() {
+            for (t, name) in tp.targets.iter().enumerate() {
                 let yte: Vec<f64> = te.iter().map(|&i| ys[t][i]).collect();
                 let pt: Vec<(f64, f64)> = preds.iter().map(|r| r[t]).collect();
                 let (rmse, nlpd) = rmse_nlpd(&pt, &yte);
@@ -137,7 +93,7 @@ impl Stage for GprCv {
         }
         pb.finish_and_clear();
         let mut metrics = Metrics::new();
-        for (t, name) in p.targets.iter().enumerate() {
+        for (t, name) in tp.targets.iter().enumerate() {
             let pick = |c: &Vec<f64>| (0..p.folds).map(|k| c[k * nt + t]).sum::<f64>() / p.folds as f64;
             metrics.insert(format!("cv_lml_{name}_mean"), pick(&c_vals[0]));
             metrics.insert(format!("cv_rmse_{name}_mean"), pick(&c_vals[1]));

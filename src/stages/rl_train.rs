@@ -157,7 +157,7 @@ impl Stage for RlTrain {
     fn run(p: &RlTrainParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         let model = load_model(ctx.input("model")?)?;
         let pb = ctx.progress(p.episodes as u64, "episodes");
-        let seed = crate::pipeline::context::derive_seed(ctx.seed, &format!("rl_train/{}", p.seed));
+        let seed = crate::seed::derive_seed(ctx.seed, &format!("rl_train/{}", p.seed));
         let (policy, curve) = train_on(model.as_ref(), ctx.input("data")?, p, seed, |_| pb.inc(1))?;
         pb.finish_and_clear();
         let json = serde_json::to_string_pretty(&policy).context("serialising the policy")?;

@@ -16,7 +16,7 @@ use rand::SeedableRng;
 
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Column, ColumnData, Table};
-use crate::pipeline::context::derive_seed;
+use crate::seed::derive_seed;
 
 crate::stage_params! {
     pub struct SplitParams {

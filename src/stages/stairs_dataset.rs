@@ -94,8 +94,7 @@ impl Prepared {
         let cfg = p.config();
         let sources = ds::sample_sources(&gaits, &cfg);
         let reference = Reference::from_normal(&sources.normal);
-        let stances =
-            ds::pick_stances(sources.pools, &cfg, crate::pipeline::context::derive_seed(base_seed, STANCE_STREAM));
+        let stances = ds::pick_stances(sources.pools, &cfg, crate::seed::derive_seed(base_seed, STANCE_STREAM));
         Prepared { gaits, cfg, reference, stances }
     }
 

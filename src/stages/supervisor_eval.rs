@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use super::params::ParamError;
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
-use crate::pipeline::context::derive_seed;
+use crate::seed::derive_seed;
 use crate::sim::biped::dataset::{self as ds, DatasetConfig, Reference, Stance};
 use crate::sim::biped::supervisor::{random_course, run_course, Bound, Classifier, CourseConfig, CourseResult, Policy};
 use crate::sim::biped::{GaitSet, Side};

@@ -103,6 +103,7 @@ impl Stage for Sleep {
     }
     fn run(p: &SleepParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         use std::io::Write;
+        let t0 = std::time::Instant::now();
         let mut f = std::io::BufWriter::new(std::fs::File::create(ctx.output("out")?)?);
         let chunk = 1 << 20;
         let chunks = p.bytes.div_ceil(chunk).max(1);
@@ -119,6 +120,7 @@ impl Stage for Sleep {
         if p.fail {
             anyhow::bail!("failed on purpose (fail = true)");
         }
-        Ok(Metrics::from([("seconds".into(), p.seconds)]))
+        // `wall_seconds` varies between equal reruns: it is a timing metric, not content.
+        Ok(Metrics::from([("seconds".into(), p.seconds), ("wall_seconds".into(), t0.elapsed().as_secs_f64())]))
     }
 }

@@ -30,7 +30,7 @@ pub type RawParams = indexmap::IndexMap<String, toml::Value>;
 pub trait Params: Sized + serde::Serialize + Send + Sync + 'static {
     fn from_raw(raw: &RawParams) -> Result<Self, ParamError>;
     fn docs() -> Vec<ParamDoc>;
-    fn keys() -> &'static [&'static str];
+    fn keys() -> Vec<&'static str>;
 }
 
 /// A default value as TOML-like text: `"laplace"`, `[]`, `1.0`, `none`.
@@ -112,11 +112,16 @@ pub fn short_value(v: &toml::Value) -> String {
 ///     }
 /// }
 /// ```
+///
+/// A struct may start with `..name: OtherParams;`: every parameter of another
+/// kind's struct, flattened into this one (same keys in the pipeline file, same
+/// documentation), so a list shared by two kinds is written once.
 #[macro_export]
 macro_rules! stage_params {
     (
         $(#[$meta:meta])*
         pub struct $name:ident {
+            $( .. $flat:ident : $fty:ty ; )?
             $(
                 $(#[doc = $doc:literal])*
                 $field:ident : $ty:ty $(= $default:expr)? , unit $unit:literal;
@@ -126,15 +131,17 @@ macro_rules! stage_params {
         $(#[$meta])*
         #[derive(Debug, Clone, serde::Serialize)]
         pub struct $name {
+            $( #[serde(flatten)] pub $flat: $fty, )?
             $( $(#[doc = $doc])* pub $field: $ty, )*
         }
 
-        impl $crate::stages::params::Params for $name {
-            fn from_raw(raw: &$crate::stages::params::RawParams) -> Result<Self, $crate::stages::params::ParamError> {
+        impl $crate::pipeline::params::Params for $name {
+            fn from_raw(raw: &$crate::pipeline::params::RawParams) -> Result<Self, $crate::pipeline::params::ParamError> {
+                let keys = <Self as $crate::pipeline::params::Params>::keys();
                 for key in raw.keys() {
-                    if !<Self as $crate::stages::params::Params>::keys().contains(&key.as_str()) {
-                        let hint = $crate::pipeline::suggest::did_you_mean(key, <Self as $crate::stages::params::Params>::keys());
-                        return Err($crate::stages::params::ParamError {
+                    if !keys.contains(&key.as_str()) {
+                        let hint = $crate::pipeline::suggest::did_you_mean(key, &keys);
+                        return Err($crate::pipeline::params::ParamError {
                             key: Some(key.clone()),
                             message: format!("unknown parameter `{key}`{hint}"),
                         });
@@ -142,11 +149,19 @@ macro_rules! stage_params {
                 }
                 Ok(Self {
                     $(
+                        $flat: {
+                            let inner = <$fty as $crate::pipeline::params::Params>::keys();
+                            let sub: $crate::pipeline::params::RawParams =
+                                raw.iter().filter(|(k, _)| inner.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect();
+                            <$fty as $crate::pipeline::params::Params>::from_raw(&sub)?
+                        },
+                    )?
+                    $(
                         $field: match raw.get(stringify!($field)) {
-                            Some(v) => $crate::stages::params::decode_field::<$ty>(stringify!($field), v, stringify!($ty))?,
+                            Some(v) => $crate::pipeline::params::decode_field::<$ty>(stringify!($field), v, stringify!($ty))?,
                             None => {
                                 let d: Option<$ty> = None $( .or(Some($default)) )?;
-                                d.ok_or_else(|| $crate::stages::params::ParamError {
+                                d.ok_or_else(|| $crate::pipeline::params::ParamError {
                                     key: None,
                                     message: format!("missing required parameter `{}` ({})", stringify!($field), stringify!($ty)),
                                 })?
@@ -156,20 +171,28 @@ macro_rules! stage_params {
                 })
             }
 
-            fn docs() -> Vec<$crate::stages::params::ParamDoc> {
-                vec![$(
-                    $crate::stages::params::ParamDoc {
+            fn docs() -> Vec<$crate::pipeline::params::ParamDoc> {
+                #[allow(unused_mut)]
+                let mut docs: Vec<$crate::pipeline::params::ParamDoc> = Vec::new();
+                $( docs.extend(<$fty as $crate::pipeline::params::Params>::docs()); )?
+                docs.extend([$(
+                    $crate::pipeline::params::ParamDoc {
                         name: stringify!($field),
                         ty: stringify!($ty),
-                        default: None $( .or(Some($crate::stages::params::show_default::<$ty>($default))) )?,
+                        default: None $( .or(Some($crate::pipeline::params::show_default::<$ty>($default))) )?,
                         unit: $unit,
                         doc: [$($doc),*].iter().map(|s: &&str| s.trim()).collect::<Vec<_>>().join(" "),
                     },
-                )*]
+                )*]);
+                docs
             }
 
-            fn keys() -> &'static [&'static str] {
-                &[$(stringify!($field)),*]
+            fn keys() -> Vec<&'static str> {
+                #[allow(unused_mut)]
+                let mut keys: Vec<&'static str> = Vec::new();
+                $( keys.extend(<$fty as $crate::pipeline::params::Params>::keys()); )?
+                keys.extend([$(stringify!($field)),*]);
+                keys
             }
         }
     };
