@@ -295,6 +295,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 git_dirty: tracker::git_dirty(&ws),
                 threads: rayon::current_num_threads(),
                 jobs,
+                executor: exec.name().into(),
                 seconds: 0.0,
                 stages: vec![],
                 ran: 0,
@@ -351,7 +352,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             let holder = RunLock::holder(&dirs.lock_file());
             let running = if holder.is_some() { state::load_running(&dirs, &p.name) } else { Default::default() };
             let now = clock::now_secs();
-            for (stage, kind, reason) in executor::status(&p, &ws, verify) {
+            for executor::StageStatus { stage, kind, reason, outputs } in executor::status(&p, &ws, verify) {
                 let run = running.get(&stage);
                 let elapsed = run.map(|r| now.saturating_sub(r.started_secs));
                 if json {
@@ -360,6 +361,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                         "running": run.is_some(),
                         "elapsed_seconds": elapsed,
                         "job_id": run.and_then(|r| r.job_id.clone()),
+                        "outputs": outputs,
                         "reason": reason.as_ref().map(|r| serde_json::to_value(r).unwrap_or_default()),
                         "message": reason.as_ref().map(|r| r.to_string()),
                     });

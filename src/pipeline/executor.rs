@@ -79,7 +79,10 @@ pub struct StageReport {
     /// died) computed, rather than computed again.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub adopted: bool,
+    /// Compute time of the stage (the sum over its shards).
     pub seconds: f64,
+    /// From dispatch to commit, as the controller saw it (queueing and job start included).
+    pub wall_seconds: f64,
     pub fingerprint: String,
     pub metrics: Metrics,
     pub outputs: BTreeMap<String, String>,
@@ -400,6 +403,7 @@ pub fn run(
                         restored: false,
                         adopted: false,
                         seconds: 0.0,
+                        wall_seconds: 0.0,
                         fingerprint: fp.unwrap_or_default(),
                         metrics: Metrics::new(),
                         outputs: outputs_of(inst),
@@ -412,9 +416,7 @@ pub fn run(
                 let (Some(fingerprint), Some(input_hashes)) = (fp, ih) else {
                     unreachable!("upstreams finished, so input hashes are known")
                 };
-                if inflight.values().any(|f| f.job.fingerprint == fingerprint)
-                    || batch.iter().any(|l| inflight_fp(&inflight, l.idx).is_some_and(|f| f == fingerprint))
-                {
+                if inflight.values().any(|f| f.job.fingerprint == fingerprint) {
                     // The same computation is running under another name: wait for it,
                     // then restore its outputs from the run cache.
                     k += 1;
@@ -505,10 +507,6 @@ pub fn run(
     Ok(selected.iter().filter_map(|k| reports.remove(k)).collect())
 }
 
-fn inflight_fp(inflight: &BTreeMap<usize, InFlight>, idx: usize) -> Option<&str> {
-    inflight.get(&idx).map(|f| f.job.fingerprint.as_str())
-}
-
 fn hashes_of(st: &StageState) -> BTreeMap<String, String> {
     st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect()
 }
@@ -525,7 +523,16 @@ fn finish(
         Ok((st, restored)) => {
             known.insert(inst.name.clone(), hashes_of(&st));
             let status = if restored { Status::Cached } else { Status::Ran };
-            report_of(inst, status, Some(job.reason.clone()), restored, &st, if restored { secs } else { st.seconds })
+            let mut rep = report_of(
+                inst,
+                status,
+                Some(job.reason.clone()),
+                restored,
+                &st,
+                if restored { secs } else { st.seconds },
+            );
+            rep.wall_seconds = secs;
+            rep
         }
         Err(e) => failed(inst, job, secs, e),
     }
@@ -541,6 +548,7 @@ fn failed(inst: &Instance, job: &Job, secs: f64, e: anyhow::Error) -> StageRepor
         restored: false,
         adopted: false,
         seconds: secs,
+        wall_seconds: secs,
         fingerprint: job.fingerprint.clone(),
         metrics: Metrics::new(),
         outputs: outputs_of(inst),
@@ -690,6 +698,7 @@ fn skipped(inst: &Instance, reason: Dirty, error: String) -> StageReport {
         restored: false,
         adopted: false,
         seconds: 0.0,
+        wall_seconds: 0.0,
         fingerprint: String::new(),
         metrics: Metrics::new(),
         outputs: outputs_of(inst),
@@ -714,6 +723,7 @@ fn report_of(
         restored,
         adopted: false,
         seconds,
+        wall_seconds: seconds,
         fingerprint: st.fingerprint.clone(),
         metrics: st.metrics.clone(),
         outputs: outputs_of(inst),
@@ -870,19 +880,31 @@ fn run_source(p: &Pipeline, inst: &Instance, dirs: &Dirs, ws: &Path, job: &Job) 
     Ok(st)
 }
 
+/// One line of `pipeline status`.
+pub struct StageStatus {
+    pub stage: String,
+    pub kind: String,
+    /// Why it is stale; `None` when fresh.
+    pub reason: Option<Dirty>,
+    /// Content hash of each output, when fresh.
+    pub outputs: BTreeMap<String, String>,
+}
+
 /// `pipeline status`: every instance, fresh or the first reason it is stale.
-pub fn status(p: &Pipeline, workspace: &Path, verify: bool) -> Vec<(String, String, Option<Dirty>)> {
+pub fn status(p: &Pipeline, workspace: &Path, verify: bool) -> Vec<StageStatus> {
     let dirs = Dirs::new(workspace);
     let mut known = BTreeMap::new();
     let mut out = Vec::new();
     for inst in &p.instances {
+        let (stage, kind) = (inst.name.clone(), inst.kind.kind().to_string());
         match evaluate(p, inst, &dirs, workspace, &known, verify) {
             Freshness::Fresh(st) => {
-                known.insert(inst.name.clone(), st.outputs.iter().map(|(n, r)| (n.clone(), r.hash.clone())).collect());
-                out.push((inst.name.clone(), inst.kind.kind().to_string(), None));
+                let outputs = hashes_of(&st);
+                known.insert(inst.name.clone(), outputs.clone());
+                out.push(StageStatus { stage, kind, reason: None, outputs });
             }
             Freshness::Stale { reason, .. } => {
-                out.push((inst.name.clone(), inst.kind.kind().to_string(), Some(reason)))
+                out.push(StageStatus { stage, kind, reason: Some(reason), outputs: BTreeMap::new() })
             }
         }
     }

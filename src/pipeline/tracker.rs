@@ -56,6 +56,9 @@ pub struct RunRecord {
     pub git_dirty: Option<bool>,
     pub threads: usize,
     pub jobs: usize,
+    /// Where the stages ran (`local`, `slurm`).
+    #[serde(default = "local_executor")]
+    pub executor: String,
     pub seconds: f64,
     pub stages: Vec<StageRecord>,
     pub ran: usize,
@@ -98,6 +101,10 @@ impl RunRecord {
             error: r.error.clone(),
         });
     }
+}
+
+fn local_executor() -> String {
+    "local".into()
 }
 
 /// A new sortable run id: UTC time plus a few hex digits against collisions.
@@ -173,7 +180,7 @@ pub fn list_table(runs: &[RunRecord]) -> String {
 
 pub fn show(r: &RunRecord) -> String {
     let mut s = format!(
-        "run {}\n  pipeline   {} ({}, hash {})\n  started    {}\n  finished   {}\n  git        {}{}\n  threads    {} (jobs {})\n  overrides  {}\n  result     {} ran, {} cached, {} failed, {} skipped in {:.2} s\n\n",
+        "run {}\n  pipeline   {} ({}, hash {})\n  started    {}\n  finished   {}\n  git        {}{}\n  threads    {} (jobs {}, executor {})\n  overrides  {}\n  result     {} ran, {} cached, {} failed, {} skipped in {:.2} s\n\n",
         r.run_id,
         r.pipeline,
         r.pipeline_file,
@@ -184,6 +191,7 @@ pub fn show(r: &RunRecord) -> String {
         if r.git_dirty == Some(true) { " (dirty)" } else { "" },
         r.threads,
         r.jobs,
+        r.executor,
         if r.overrides.is_empty() { "none".to_string() } else { r.overrides.iter().map(|o| format!("{}.{}={}", o.stage, o.key, o.value)).collect::<Vec<_>>().join(" ") },
         r.ran,
         r.cached,

@@ -239,6 +239,18 @@ pub fn finite(mut m: Metrics, stage: &str) -> Metrics {
 /// would not produce itself (other binary, kind version, parameters or seed),
 /// then performs the unit.
 pub fn exec(unit_dir: &Path, kinds: &'static super::stage::Registry) -> Result<Done> {
+    let res = exec_checked(unit_dir, kinds);
+    if let Err(e) = &res {
+        // The controller reads why from here (a refusal happens before the stage could say so).
+        let failed = unit_dir.join("failed.json");
+        if !failed.exists() {
+            let _ = state::write_atomic(&failed, &serde_json::to_vec(&Failed { error: format!("{e:#}") })?);
+        }
+    }
+    res
+}
+
+fn exec_checked(unit_dir: &Path, kinds: &'static super::stage::Registry) -> Result<Done> {
     let file = unit_dir.join("unit.json");
     let unit: WorkUnit =
         serde_json::from_slice(&fs::read(&file).with_context(|| format!("reading {}", file.display()))?)

@@ -22,7 +22,7 @@ pub mod walking_rollouts;
 pub use crate::pipeline::context::StageCtx;
 pub use crate::pipeline::params;
 pub use crate::pipeline::stage::{
-    kind, BoundParams, DynStage, InputDecl, Metrics, OutputDecl, OutputRoot, Registry, Stage,
+    kind, BoundParams, DynStage, InputDecl, Metrics, OutputDecl, OutputRoot, Registry, Resources, ShardPart, Stage,
 };
 
 /// Every stage kind, in the order `pipeline stages` lists them (built once).

@@ -14,7 +14,7 @@ use anyhow::Context;
 use rayon::prelude::*;
 
 use super::params::ParamError;
-use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
+use super::{InputDecl, Metrics, OutputDecl, Resources, ShardPart, Stage, StageCtx};
 use crate::data::{self, Table};
 use crate::sim::biped::dataset::{self as ds, DatasetConfig, Reference, Stance, TrialResult, FEATURE_NAMES};
 use crate::sim::biped::GaitSet;
@@ -238,44 +238,93 @@ impl Stage for StairsDataset {
         }
         Ok(())
     }
-    fn run(p: &StairsParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
+    fn resources(_: &StairsParams) -> Resources {
+        // Each shard simulates its trials in parallel (rayon) over the job's cores.
+        Resources { cpus: 2, mem_gb: 2.0, time_min: None }
+    }
+    fn shards(p: &StairsParams) -> usize {
+        p.shards.min(p.config().rows()).max(1)
+    }
+    /// Shard K alone: the shared preparation (stance pool, stable-gait reference:
+    /// a function of the base seed) is recomputed, then the shard's rows.
+    fn run_shard(p: &StairsParams, ctx: &StageCtx, k: usize, n: usize) -> anyhow::Result<Metrics> {
         let wall = std::time::Instant::now();
-        let prep = Prepared::new(p, ctx.seed);
+        let prep = prepared(p, ctx.seed);
         anyhow::ensure!(
             prep.stances.len() == p.stances,
             "stairs_dataset: only {} stances could be sampled, `stances` = {} asked (raise `sample_s` or lower `stances`)",
             prep.stances.len(),
             p.stances
         );
-        let shards = p.shards.min(p.config().rows()).max(1);
-        let pb = ctx.progress((prep.cfg.rows() * prep.gaits.gaits.len()) as u64, "episodes");
+        let rows = prep.shard_rows(k, n).len();
+        let pb = ctx.progress((rows * prep.gaits.gaits.len()) as u64, &format!("shard {}/{n}, episodes", k + 1));
         let inc = || pb.inc(1);
-        let mut tables = Vec::with_capacity(shards);
-        let mut all = Vec::new();
-        for k in 0..shards {
-            let (t, r) = prep.shard(k, shards, &inc);
-            tables.push(t);
-            all.extend(r);
-        }
+        let (t, results) = prep.shard(k, n, &inc);
         pb.finish_and_clear();
-        data::write_shards(ctx.output("data")?, &tables, &ctx.file_meta()).context("writing the stair dataset")?;
-
-        let rows = all.len();
-        let sim: f64 = all.iter().flat_map(|r| r.iter()).map(|r| r.time_s).sum();
+        data::write_parquet(&data::shard_path(ctx.output("data")?, k), &t, &ctx.file_meta())
+            .with_context(|| format!("writing shard {k} of the stair dataset"))?;
         let mut m = Metrics::new();
         m.insert("rows".into(), rows as f64);
-        m.insert("episodes".into(), (rows * prep.gaits.gaits.len()) as f64);
-        m.insert("sim_seconds".into(), sim);
+        m.insert("sim_seconds".into(), results.iter().flatten().map(|r| r.time_s).sum());
         for (g, gait) in prep.gaits.gaits.iter().enumerate() {
-            let ok = all.iter().filter(|r| r[g].reason == ds::Reason::Success).count();
-            let falls = all.iter().filter(|r| r[g].reason == ds::Reason::Fall).count();
-            m.insert(format!("success_rate_{}", gait.name), ok as f64 / rows.max(1) as f64);
-            m.insert(format!("fall_rate_{}", gait.name), falls as f64 / rows.max(1) as f64);
+            let count = |reason| results.iter().filter(|r| r[g].reason == reason).count() as f64;
+            m.insert(format!("successes_{}", gait.name), count(ds::Reason::Success));
+            m.insert(format!("falls_{}", gait.name), count(ds::Reason::Fall));
         }
-        let secs = wall.elapsed().as_secs_f64();
-        m.insert("wall_seconds".into(), secs);
-        m.insert("sim_seconds_per_wall_second".into(), sim / secs.max(1e-9));
+        m.insert("wall_seconds".into(), wall.elapsed().as_secs_f64());
         Ok(m)
+    }
+    /// Moves every shard's `shard=K/` folder into place; rates from the summed counts.
+    fn merge(_: &StairsParams, ctx: &StageCtx, parts: &[ShardPart]) -> anyhow::Result<Metrics> {
+        let out = ctx.output("data")?;
+        for (k, part) in parts.iter().enumerate() {
+            let from = part.outputs["data"].join(format!("shard={k}"));
+            std::fs::rename(&from, out.join(format!("shard={k}")))
+                .with_context(|| format!("moving shard {k} from {}", from.display()))?;
+        }
+        Ok(totals(&parts.iter().map(|s| s.metrics.clone()).collect::<Vec<_>>()))
+    }
+    fn run(p: &StairsParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
+        // The engine calls `run` only when `shards` gives 1: that shard is the table.
+        let m = Self::run_shard(p, ctx, 0, 1)?;
+        Ok(totals(&[m]))
+    }
+}
+
+/// The stage's metrics from its shards' counts.
+fn totals(shards: &[Metrics]) -> Metrics {
+    let sum = |key: &str| shards.iter().map(|s| s.get(key).copied().unwrap_or(0.0)).sum::<f64>();
+    let rows = sum("rows");
+    let gaits = GaitSet::builtin();
+    let mut m = Metrics::new();
+    m.insert("rows".into(), rows);
+    m.insert("episodes".into(), rows * gaits.gaits.len() as f64);
+    m.insert("sim_seconds".into(), sum("sim_seconds"));
+    for gait in &gaits.gaits {
+        let n = &gait.name;
+        m.insert(format!("success_rate_{n}"), sum(&format!("successes_{n}")) / rows.max(1.0));
+        m.insert(format!("fall_rate_{n}"), sum(&format!("falls_{n}")) / rows.max(1.0));
+    }
+    // Compute time of all shards, on whichever cores ran them.
+    let secs = sum("wall_seconds");
+    m.insert("wall_seconds".into(), secs);
+    m.insert("sim_seconds_per_wall_second".into(), sum("sim_seconds") / secs.max(1e-9));
+    m
+}
+
+/// The preparation of the last (params, seed) asked for: shards run in one
+/// process (the local executor) share it instead of each recomputing it.
+fn prepared(p: &StairsParams, seed: u64) -> Arc<Prepared> {
+    static LAST: std::sync::Mutex<Option<(String, Arc<Prepared>)>> = std::sync::Mutex::new(None);
+    let key = format!("{seed}:{}", serde_json::to_string(p).unwrap_or_default());
+    let mut last = LAST.lock().unwrap_or_else(|e| e.into_inner());
+    match &*last {
+        Some((k, prep)) if *k == key => prep.clone(),
+        _ => {
+            let prep = Arc::new(Prepared::new(p, seed));
+            *last = Some((key, prep.clone()));
+            prep
+        }
     }
 }
 
