@@ -1,5 +1,7 @@
 //! Parquet in and out. Writing uses arrow + parquet (zstd, file-level
-//! key-value metadata, per-column units); reading uses polars. Files open
+//! key-value metadata, per-column units); reading uses polars, after arrow-rs
+//! has read the file's schema to declare 8- and 16-bit integers as `i32`
+//! (see [`read_table`]). Files open
 //! unchanged in pyarrow, DuckDB and polars. Large tables may be written as
 //! hive-style partitions `dir/shard=K/part-0.parquet`; [`read_table`] reads
 //! either form.
@@ -211,21 +213,140 @@ pub fn table_files(path: &Path) -> Result<Vec<PathBuf>, DataError> {
 }
 
 /// Reads a Parquet file or a partitioned directory into one polars DataFrame.
+///
+/// Every numeric type pyarrow, pandas and polars write is read: booleans,
+/// 8- to 64-bit signed and unsigned integers, 32- and 64-bit floats. 8- and
+/// 16-bit integers come back as `i32` (this build of polars has no narrower
+/// integer type). Strings, dates, times and lists read as polars reads them;
+/// a column of a type polars cannot hold here (struct, decimal, 16-bit float,
+/// map, …) is an error naming the file, the column and the type.
 pub fn read_table(path: &Path) -> Result<DataFrame, DataError> {
     let mut out: Option<DataFrame> = None;
     for f in table_files(path)? {
-        let io = |e: &dyn std::fmt::Display| DataError::Io { path: f.clone(), message: e.to_string() };
-        let file = File::open(&f).map_err(|e| io(&e))?;
-        let df = ParquetReader::new(file).finish().map_err(|e| io(&e))?;
+        let df = read_file(&f)?;
         out = Some(match out {
             None => df,
             Some(mut acc) => {
-                acc.vstack_mut(&df).map_err(|e| io(&e))?;
+                acc.vstack_mut(&df).map_err(|e| DataError::Io { path: f.clone(), message: e.to_string() })?;
                 acc
             }
         });
     }
     out.ok_or_else(|| DataError::Invalid { path: path.to_path_buf(), message: "empty table".into() })
+}
+
+/// What [`read_file`] does with a column of an Arrow type.
+#[derive(Debug, Clone, PartialEq)]
+enum Readable {
+    /// polars reads it as it is.
+    AsIs,
+    /// polars reads it once declared as this type (same Parquet data).
+    As(DataType),
+    /// Not readable here.
+    No,
+}
+
+/// How a column of Arrow type `dt` is read. 8- and 16-bit integers are stored
+/// in Parquet as INT32, which polars decodes into an `i32` column when the
+/// file's Arrow schema says `Int32`.
+fn readable(dt: &DataType) -> Readable {
+    use DataType as D;
+    match dt {
+        D::Int8 | D::Int16 | D::UInt8 | D::UInt16 => Readable::As(D::Int32),
+        D::Null
+        | D::Boolean
+        | D::Int32
+        | D::Int64
+        | D::UInt32
+        | D::UInt64
+        | D::Float32
+        | D::Float64
+        | D::Utf8
+        | D::LargeUtf8
+        | D::Utf8View
+        | D::Binary
+        | D::LargeBinary
+        | D::BinaryView
+        | D::FixedSizeBinary(_)
+        | D::Date32
+        | D::Date64
+        | D::Time32(_)
+        | D::Time64(_)
+        | D::Timestamp(_, _)
+        | D::Duration(_) => Readable::AsIs,
+        D::List(f) | D::LargeList(f) => match readable(f.data_type()) {
+            Readable::AsIs => Readable::AsIs,
+            Readable::As(inner) => {
+                let f = Arc::new(f.as_ref().clone().with_data_type(inner));
+                Readable::As(if matches!(dt, D::List(_)) { D::List(f) } else { D::LargeList(f) })
+            }
+            Readable::No => Readable::No,
+        },
+        // polars turns dictionaries it did not write into their values
+        D::Dictionary(_, v) => readable(v),
+        _ => Readable::No,
+    }
+}
+
+/// The Arrow schema polars should read `f` with: `None` when the file's own
+/// schema will do, else the file's schema with 8- and 16-bit integer columns
+/// declared `Int32`. Errors name a column whose type cannot be read.
+fn read_schema(f: &Path) -> Result<Option<Schema>, DataError> {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let io = |e: &dyn std::fmt::Display| DataError::Io { path: f.to_path_buf(), message: e.to_string() };
+    let file = File::open(f).map_err(|e| io(&e))?;
+    // Only the footer is read: no page is decompressed, so any codec will do.
+    // A schema arrow-rs cannot derive is left to polars and its own message.
+    let Ok(builder) = ParquetRecordBatchReaderBuilder::try_new(file) else { return Ok(None) };
+    let schema = builder.schema();
+    let mut changed = false;
+    let mut fields = Vec::with_capacity(schema.fields().len());
+    for field in schema.fields() {
+        match readable(field.data_type()) {
+            Readable::AsIs => fields.push(field.as_ref().clone()),
+            Readable::As(dt) => {
+                changed = true;
+                fields.push(field.as_ref().clone().with_data_type(dt));
+            }
+            Readable::No => {
+                return Err(DataError::WrongType {
+                    path: f.to_path_buf(),
+                    column: field.name().clone(),
+                    dtype: field.data_type().to_string(),
+                    expected: "numbers (int8 … uint64, float32, float64), booleans, strings, dates, times or lists of \
+                               them; convert or drop the column"
+                        .into(),
+                })
+            }
+        }
+    }
+    Ok(changed.then(|| Schema::new_with_metadata(fields, schema.metadata().clone())))
+}
+
+/// Reads one Parquet file with polars, 8- and 16-bit integers as `i32` (see [`read_table`]).
+fn read_file(f: &Path) -> Result<DataFrame, DataError> {
+    use polars::prelude::{KeyValueMetadata, ParquetMetadataContext};
+    let io = |e: &dyn std::fmt::Display| DataError::Io { path: f.to_path_buf(), message: e.to_string() };
+    let schema = read_schema(f)?;
+    let file = File::open(f).map_err(|e| io(&e))?;
+    let mut reader = ParquetReader::new(file);
+    if let Some(schema) = schema {
+        // polars takes its Arrow schema from the `ARROW:schema` key when there
+        // is one: replace (or add) it with the re-declared schema.
+        const KEY: &str = "ARROW:schema";
+        let mut md = reader.get_metadata().map_err(|e| io(&e))?.as_ref().clone();
+        let mut kv = md.key_value_metadata.take().unwrap_or_default();
+        kv.retain(|k| k.key != KEY);
+        let encoded = parquet::arrow::encode_arrow_schema(&schema);
+        kv.extend(
+            KeyValueMetadata::from_static(vec![(KEY.to_string(), encoded)])
+                .collect(ParquetMetadataContext { arrow_schema: "" })
+                .map_err(|e| io(&e))?,
+        );
+        md.key_value_metadata = Some(kv);
+        reader.set_metadata(Arc::new(md));
+    }
+    reader.finish().map_err(|e| io(&e))
 }
 
 /// Numeric column `name` as f64 (integers and booleans converted), rejecting
@@ -325,6 +446,34 @@ mod tests {
         assert!(e.ends_with("column `name` is str, expected a numeric column"), "{e}");
         assert_eq!(column_f64(&df, "ok", &p).unwrap(), vec![1.0, 0.0]);
         assert_eq!(numeric_columns(&df), vec!["x", "ok"]);
+    }
+
+    #[test]
+    fn narrow_integers_are_declared_i32_and_unusable_types_refused() {
+        use arrow_schema::{IntervalUnit, TimeUnit};
+        for dt in [DataType::Int8, DataType::Int16, DataType::UInt8, DataType::UInt16] {
+            assert_eq!(readable(&dt), Readable::As(DataType::Int32), "{dt}");
+        }
+        for dt in [DataType::Int32, DataType::UInt64, DataType::Float32, DataType::Boolean, DataType::Utf8] {
+            assert_eq!(readable(&dt), Readable::AsIs, "{dt}");
+        }
+        assert_eq!(readable(&DataType::Timestamp(TimeUnit::Microsecond, None)), Readable::AsIs);
+        let list = |dt: DataType| DataType::List(Arc::new(Field::new("item", dt, true)));
+        assert_eq!(readable(&list(DataType::UInt8)), Readable::As(list(DataType::Int32)));
+        assert_eq!(readable(&list(DataType::Float64)), Readable::AsIs);
+        // pandas categoricals: polars reads a dictionary as its values
+        let dict = |v: DataType| DataType::Dictionary(Box::new(DataType::Int8), Box::new(v));
+        assert_eq!(readable(&dict(DataType::Utf8)), Readable::AsIs);
+        assert_eq!(readable(&dict(DataType::Int16)), Readable::As(DataType::Int32));
+        for dt in [
+            DataType::Float16,
+            DataType::Decimal128(10, 2),
+            DataType::Interval(IntervalUnit::MonthDayNano),
+            DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float64, true)), 3),
+            list(DataType::Float16),
+        ] {
+            assert_eq!(readable(&dt), Readable::No, "{dt}");
+        }
     }
 
     #[test]
