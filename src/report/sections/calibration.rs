@@ -6,7 +6,9 @@ use super::super::markdown::{acc, MdTable};
 use super::super::plot::{self, Mark, Series, XyPlot};
 use super::super::stats;
 use super::super::ReportError;
-use super::{controller_of, controller_rank, display, method_display, method_rank, Builder, Predictions};
+use super::{
+    controller_of, controller_rank, display, method_colour, method_display, method_rank, Builder, Predictions,
+};
 
 pub(super) fn calibration(b: &mut Builder) -> Result<(), ReportError> {
     let inputs = b.inputs;
@@ -50,7 +52,7 @@ pub(super) fn calibration(b: &mut Builder) -> Result<(), ReportError> {
                 acc(Some(y.iter().filter(|&&v| v).count() as f64 / n)),
                 acc(Some(stats::ece(&bins))),
             ]);
-            let colour = if p.method == "ep" { 1 } else { 3 };
+            let colour = method_colour(&p.method);
             series.push(Series::new(
                 &method_display(&p.method),
                 bins.iter().map(|b| (b.mean_p, b.freq)).collect(),

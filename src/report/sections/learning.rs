@@ -7,9 +7,18 @@ use std::collections::BTreeMap;
 use super::super::contour::level_segments;
 use super::super::markdown::{count, fixed, pm, MdTable};
 use super::super::plot::{self, Heatmap, Mark, Series, XyPlot};
-use super::super::stats::{self, Axis};
+use super::super::stats;
 use super::super::ReportError;
 use super::{Builder, Curve, GridTable, MetricsKind, SectionsTable, StageMetrics, Task};
+
+/// `<task>_<stem>.svg`, or `<task>_<stem>_<i>.svg` when the task has `n` > 1 such figures.
+fn figure_file(task: Task, stem: &str, i: usize, n: usize) -> String {
+    if n > 1 {
+        format!("{}_{stem}_{i}.svg", task.name())
+    } else {
+        format!("{}_{stem}.svg", task.name())
+    }
+}
 
 /// (iteration, mean, spread, falls) of each `policy_eval` of `task`, ascending
 /// in iteration; several stages at one iteration are averaged (spread: the
@@ -50,8 +59,8 @@ pub(super) fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
     };
     b.section(title);
     for (gi, g) in grids.iter().enumerate() {
-        let ax = Axis::from_values(&g.x, b.opts.max_distinct, b.opts.grid_bins);
-        let ay = Axis::from_values(&g.y, b.opts.max_distinct, b.opts.grid_bins);
+        let ax = b.axis(&g.x);
+        let ay = b.axis(&g.y);
         let z = stats::grid_mean(&g.x, &g.y, &g.mean, &ax, &ay);
         let lo = g.mean.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = g.mean.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -75,11 +84,7 @@ pub(super) fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
             z_range: (lo, hi),
             contours,
         };
-        let file = if grids.len() > 1 {
-            format!("{}_gp_surface_{gi}.svg", task.name())
-        } else {
-            format!("{}_gp_surface.svg", task.name())
-        };
+        let file = figure_file(task, "gp_surface", gi, grids.len());
         b.para(&format!(
             "GP predictive mean of `{target}` over (`{}`, `{}`), the other inputs at their data mean (stage `{}`; \
              seed 000 Fig. 12); white lines: {} equally spaced levels between {} and {}.",
@@ -181,11 +186,7 @@ pub(super) fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
             integer_x: true,
             ..Default::default()
         };
-        let file = if curves.len() > 1 {
-            format!("{}_rl_curve_{ci}.svg", task.name())
-        } else {
-            format!("{}_rl_curve.svg", task.name())
-        };
+        let file = figure_file(task, "rl_curve", ci, curves.len());
         let last: Vec<f64> = c.ret.iter().rev().take(50).copied().collect();
         b.para(&format!(
             "Actor-critic training on the GP model (`{}`): {} episodes; mean return of the last {} episodes {}.",

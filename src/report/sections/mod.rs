@@ -29,6 +29,7 @@ pub use inputs::*;
 pub use other_metrics::number;
 
 use super::markdown::MdTable;
+use super::stats::Axis;
 use super::ReportError;
 
 /// Seed 001 Table 1: (controller, EP train, EP test, Laplace train, Laplace test).
@@ -64,6 +65,15 @@ fn method_display(m: &str) -> String {
         "ep" => "EP".into(),
         "laplace" => "Laplace".into(),
         other => other.to_string(),
+    }
+}
+
+/// Colour index of a classifier method in every figure (EP 1, others 3).
+fn method_colour(m: &str) -> usize {
+    if m == "ep" {
+        1
+    } else {
+        3
     }
 }
 
@@ -153,6 +163,11 @@ impl<'a> Builder<'a> {
         self.md.push_str(&format!("![{caption}](figures/{file})\n\n"));
         self.figures.insert(file.to_string(), svg);
         self.captions.insert(file.to_string(), caption.to_string());
+    }
+    /// The grid axis of a variable: its distinct values, or `grid_bins` cells
+    /// when it has more than `max_distinct`.
+    fn axis(&self, v: &[f64]) -> Axis {
+        Axis::from_values(v, self.opts.max_distinct, self.opts.grid_bins)
     }
     fn metrics_of(&self, kind: MetricsKind) -> Vec<&'a StageMetrics> {
         self.inputs.metrics.iter().filter(|m| metrics_kind(&m.metrics) == kind).collect()

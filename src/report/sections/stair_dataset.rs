@@ -6,7 +6,9 @@ use super::super::markdown::{fixed, percent, MdTable};
 use super::super::plot::{self, Heatmap};
 use super::super::stats::{self, Axis};
 use super::super::ReportError;
-use super::{controller_of, display, method_display, method_rank, Builder, Inputs, Predictions, StairPoints};
+use super::{
+    controller_of, display, method_colour, method_display, method_rank, Builder, Inputs, Predictions, StairPoints,
+};
 
 /// The test points of predictions table `i`: the single shared table, or the i-th.
 fn test_points(inputs: &Inputs, i: usize) -> Option<&StairPoints> {
@@ -27,8 +29,8 @@ pub(super) fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
         };
         b.section(&title);
         let pts = &st.points;
-        let ax = Axis::from_values(&pts.distance, b.opts.max_distinct, b.opts.grid_bins);
-        let ay = Axis::from_values(&pts.height, b.opts.max_distinct, b.opts.grid_bins);
+        let ax = b.axis(&pts.distance);
+        let ay = b.axis(&pts.height);
         b.para(&format!(
             "{} rows (extended states); stair distance takes {} values in [{} m, {} m], stair height {} values in [{} m, {} m].",
             pts.distance.len(),
@@ -86,13 +88,10 @@ pub(super) fn stair_dataset(b: &mut Builder) -> Result<(), ReportError> {
                     pos.push(prob >= 0.5);
                 }
                 // on the test rows' own grid: a split need not cover every cell of the data
-                let (tx, ty) = (
-                    Axis::from_values(&dx, b.opts.max_distinct, b.opts.grid_bins),
-                    Axis::from_values(&hy, b.opts.max_distinct, b.opts.grid_bins),
-                );
+                let (tx, ty) = (b.axis(&dx), b.axis(&hy));
                 let zp = stats::grid_fraction(&dx, &hy, &pos, &tx, &ty);
                 // EP wide, Laplace narrow on top: where the two boundaries coincide both show
-                let (colour, width) = if p.method == "ep" { (1, 6) } else { (3, 2) };
+                let (colour, width) = (method_colour(&p.method), if p.method == "ep" { 6 } else { 2 });
                 contours.push((
                     format!("{} p = 0.5", method_display(&p.method)),
                     level_segments(&tx.centres(), &ty.centres(), &zp, 0.5),

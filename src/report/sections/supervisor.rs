@@ -17,6 +17,12 @@ struct PolicyRow {
     falls: Option<f64>,
 }
 
+impl PolicyRow {
+    fn new(policy: &str) -> Self {
+        PolicyRow { policy: policy.into(), courses: None, completion: None, stairs: None, falls: None }
+    }
+}
+
 /// `ep` → `supervisor (EP)`; controllers as [`display`].
 fn policy_display(p: &str) -> String {
     match p {
@@ -34,13 +40,7 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     for m in b.metrics_of(MetricsKind::Supervisor) {
         for (k, v) in &m.metrics {
             if let Some(p) = k.strip_prefix("completion_rate_") {
-                let r = rows.entry(policy_rank(p)).or_insert(PolicyRow {
-                    policy: p.into(),
-                    courses: None,
-                    completion: None,
-                    stairs: None,
-                    falls: None,
-                });
+                let r = rows.entry(policy_rank(p)).or_insert_with(|| PolicyRow::new(p));
                 r.completion = Some(*v);
                 r.stairs = m.metrics.get(&format!("mean_stairs_{p}")).copied();
                 r.falls = m.metrics.get(&format!("falls_{p}")).copied();
@@ -57,13 +57,7 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
             e.3 += c.fell[i] as usize;
         }
         for (k, (n, done, stairs, falls)) in by {
-            let r = rows.entry(k.clone()).or_insert(PolicyRow {
-                policy: k.1.clone(),
-                courses: None,
-                completion: None,
-                stairs: None,
-                falls: None,
-            });
+            let r = rows.entry(k.clone()).or_insert_with(|| PolicyRow::new(&k.1));
             let n_f = n as f64;
             r.courses = Some(n_f);
             // the stage's own metrics take precedence; the table fills what they lack
