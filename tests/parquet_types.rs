@@ -10,9 +10,11 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 
+use arrow_array::types::Int8Type;
 use arrow_array::{
-    Array, ArrayRef, BooleanArray, Decimal128Array, Float32Array, Float64Array, Int16Array, Int32Array, Int64Array,
-    Int8Array, ListArray, RecordBatch, StringArray, StructArray, UInt16Array, UInt32Array, UInt64Array, UInt8Array,
+    Array, ArrayRef, BooleanArray, Decimal128Array, DictionaryArray, Float32Array, Float64Array, Int16Array,
+    Int32Array, Int64Array, Int8Array, ListArray, RecordBatch, StringArray, StructArray, UInt16Array, UInt32Array,
+    UInt64Array, UInt8Array,
 };
 use arrow_schema::{Field, Schema};
 use gaitlab::data::{self, DataError};
@@ -165,10 +167,7 @@ fn unusable_columns_are_named_with_their_type() {
     let dir = tempfile::tempdir().unwrap();
     // strings and lists read (a stage may copy them) but are not numbers
     let p = dir.path().join("strings.parquet");
-    let list = ListArray::from_iter_primitive::<arrow_array::types::Int8Type, _, _>(vec![
-        Some(vec![Some(1), Some(-2)]),
-        Some(vec![]),
-    ]);
+    let list = ListArray::from_iter_primitive::<Int8Type, _, _>(vec![Some(vec![Some(1), Some(-2)]), Some(vec![])]);
     write(
         &p,
         vec![
@@ -223,7 +222,8 @@ fn metrics(dir: &Path, stage: &str) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
 }
 
-/// 40 rows: the label is x_f32 > 0 (as int8, uint16 and bool), the features small integers and float32.
+/// 40 rows: the label is x_f32 > 0 (as int8, uint16 and bool), the features small integers and float32;
+/// a string and a dictionary-encoded string column.
 fn own_table(path: &Path, null_at: Option<usize>) {
     let n = 40;
     let x: Vec<f64> = (0..n).map(|i| (i as f64 - 19.5) / 4.0).collect();
@@ -240,6 +240,8 @@ fn own_table(path: &Path, null_at: Option<usize>) {
         ("f_i16", array("int16", &some(&x.iter().map(|v| (v * 10.0).round()).collect::<Vec<_>>()))),
         ("f_u8", array("uint8", &some(&(0..n).map(|i| (i % 7) as f64).collect::<Vec<_>>()))),
         ("name", Arc::new(StringArray::from((0..n).map(|i| format!("r{i}")).collect::<Vec<_>>())) as ArrayRef),
+        // a pandas categorical
+        ("group", Arc::new((0..n).map(|i| ["a", "b", "c"][i % 3]).collect::<DictionaryArray<Int8Type>>())),
     ];
     write(path, cols, true);
 }
@@ -278,8 +280,9 @@ fn pipeline_trains_on_small_integer_labels_and_features() {
     let train = data::read_table(&dir.path().join("datasets/split/train.parquet")).unwrap();
     let test = data::read_table(&dir.path().join("datasets/split/test.parquet")).unwrap();
     assert_eq!((train.height(), test.height()), (28, 12));
-    assert_eq!(train.get_column_names().len(), 7);
-    for (c, want) in [("label_i8", "i64"), ("f_u8", "i64"), ("f_f32", "f64"), ("label_bool", "bool"), ("name", "str")] {
+    assert_eq!(train.get_column_names().len(), 8);
+    let types = [("label_i8", "i64"), ("f_u8", "i64"), ("f_f32", "f64"), ("label_bool", "bool"), ("name", "str")];
+    for (c, want) in types.into_iter().chain([("group", "str")]) {
         assert_eq!(train.column(c).unwrap().dtype().to_string(), want, "{c}");
     }
     let p = Path::new("train");

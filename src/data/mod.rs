@@ -217,7 +217,8 @@ pub fn table_files(path: &Path) -> Result<Vec<PathBuf>, DataError> {
 /// Every numeric type pyarrow, pandas and polars write is read: booleans,
 /// 8- to 64-bit signed and unsigned integers, 32- and 64-bit floats. 8- and
 /// 16-bit integers come back as `i32` (this build of polars has no narrower
-/// integer type). Strings, dates, times and lists read as polars reads them;
+/// integer type); dictionary columns (pandas categoricals) as their values.
+/// Strings, dates, times and lists read as polars reads them;
 /// a column of a type polars cannot hold here (struct, decimal, 16-bit float,
 /// map, …) is an error naming the file, the column and the type.
 pub fn read_table(path: &Path) -> Result<DataFrame, DataError> {
@@ -282,8 +283,12 @@ fn readable(dt: &DataType) -> Readable {
             }
             Readable::No => Readable::No,
         },
-        // polars turns dictionaries it did not write into their values
-        D::Dictionary(_, v) => readable(v),
+        // pandas categoricals and other dictionaries: read as their values
+        // (strings stay strings, so a stage that copies rows can copy them)
+        D::Dictionary(_, v) => match readable(v) {
+            Readable::AsIs => Readable::As(v.as_ref().clone()),
+            other => other,
+        },
         _ => Readable::No,
     }
 }
@@ -461,9 +466,9 @@ mod tests {
         let list = |dt: DataType| DataType::List(Arc::new(Field::new("item", dt, true)));
         assert_eq!(readable(&list(DataType::UInt8)), Readable::As(list(DataType::Int32)));
         assert_eq!(readable(&list(DataType::Float64)), Readable::AsIs);
-        // pandas categoricals: polars reads a dictionary as its values
+        // pandas categoricals: read as their values
         let dict = |v: DataType| DataType::Dictionary(Box::new(DataType::Int8), Box::new(v));
-        assert_eq!(readable(&dict(DataType::Utf8)), Readable::AsIs);
+        assert_eq!(readable(&dict(DataType::LargeUtf8)), Readable::As(DataType::LargeUtf8));
         assert_eq!(readable(&dict(DataType::Int16)), Readable::As(DataType::Int32));
         for dt in [
             DataType::Float16,
