@@ -268,6 +268,11 @@ params = { label = "label_i8", features = ["f_f32", "f_i16", "f_u8"], restarts =
 kind = "gpc_train"
 inputs = { train = "mine.data" }
 params = { label = "label_u16", features = ["f_i16"], restarts = 0 }
+
+[stages.gpr_i16]
+kind = "gpr_train"
+inputs = { train = ["split.train"], test = "split.test" }
+params = { targets = ["f_i16"], features = ["f_f32", "f_u8"] }
 "#;
 
 #[test]
@@ -296,6 +301,11 @@ fn pipeline_trains_on_small_integer_labels_and_features() {
     let m = metrics(dir.path(), "gpc_u16");
     assert_eq!(m["train_rows"].as_f64(), Some(40.0));
     assert!(m["train_accuracy"].as_f64().unwrap() >= 0.9, "{m}");
+    // an int16 target (10 · f_f32, rounded) from float32 and uint8 inputs: the GP fits it closely
+    let m = metrics(dir.path(), "gpr_i16");
+    assert_eq!((m["train_rows"].as_f64(), m["test_rows"].as_f64()), (Some(28.0), Some(12.0)));
+    let rmse = m["rmse_f_i16"].as_f64().unwrap();
+    assert!(rmse < 1.0, "target range ±49, rmse {rmse}: {m}");
 }
 
 #[test]
