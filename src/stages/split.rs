@@ -199,12 +199,26 @@ pub fn read_full_table(path: &Path) -> anyhow::Result<Table> {
                 .collect::<anyhow::Result<_>>()?;
             ColumnData::F64(v)
         } else if dt.is_integer() {
-            let s = s.cast(&P::Int64)?;
-            let v: Vec<i64> = s
+            // A cast to int64 turns a uint64 above 2^63 − 1 into null: tell that apart from a missing value.
+            let was_null = s.is_null();
+            let cast = s.cast(&P::Int64)?;
+            let v: Vec<i64> = cast
                 .i64()?
                 .iter()
                 .enumerate()
-                .map(|(i, v)| v.ok_or_else(|| bad_null(i)))
+                .map(|(i, v)| {
+                    v.ok_or_else(|| {
+                        if was_null.get(i).unwrap_or(true) {
+                            bad_null(i)
+                        } else {
+                            anyhow::anyhow!(
+                                "{}: column `{name}`, row {i}: value {} ({dt}) does not fit in int64, which `split` writes",
+                                path.display(),
+                                s.get(i).map(|x| x.to_string()).unwrap_or_default()
+                            )
+                        }
+                    })
+                })
                 .collect::<anyhow::Result<_>>()?;
             ColumnData::I64(v)
         } else if matches!(dt, P::Boolean) {
@@ -244,5 +258,21 @@ mod tests {
         assert_eq!(train_count(30.0, 100).unwrap(), 30);
         assert!(train_count(100.0, 100).is_err());
         assert!(train_count(0.5, 1).is_err());
+    }
+
+    /// Regression: a uint64 above 2^63 − 1 was reported as a missing value.
+    #[test]
+    fn a_uint64_too_large_for_int64_is_named_not_called_missing() {
+        use arrow_array::{RecordBatch, UInt64Array};
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("u.parquet");
+        let col = std::sync::Arc::new(UInt64Array::from(vec![Some(1), Some(u64::MAX), None]));
+        let batch = RecordBatch::try_from_iter([("u", col as arrow_array::ArrayRef)]).unwrap();
+        let mut w =
+            parquet::arrow::ArrowWriter::try_new(std::fs::File::create(&path).unwrap(), batch.schema(), None).unwrap();
+        w.write(&batch).unwrap();
+        w.close().unwrap();
+        let e = read_full_table(&path).unwrap_err().to_string();
+        assert!(e.contains("column `u`, row 1: value 18446744073709551615 (u64) does not fit in int64"), "{e}");
     }
 }

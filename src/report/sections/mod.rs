@@ -44,10 +44,7 @@ pub const POLICIES: [&str; 6] = ["walk", "slow_walk", "high_step", "ep", "laplac
 
 /// True for metrics that measure time on the wall clock (shown only in the run facts).
 pub fn is_timing(metric: &str) -> bool {
-    metric.contains("wall")
-        || metric == "fit_seconds"
-        || metric.ends_with("_fit_seconds")
-        || metric == "elapsed_seconds"
+    crate::pipeline::state::is_timing_metric(metric)
 }
 
 /// `success_slow_walk` → `slow_walk`; other labels unchanged.
