@@ -352,6 +352,8 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             let holder = RunLock::holder(&dirs.lock_file());
             let running = if holder.is_some() { state::load_running(&dirs, &p.name) } else { Default::default() };
             let now = clock::now_secs();
+            let jobs: Vec<String> = running.values().filter_map(|r| r.job_id.clone()).collect();
+            let job_states = if jobs.is_empty() { Default::default() } else { slurm::job_states(&jobs) };
             for executor::StageStatus { stage, kind, reason, outputs } in executor::status(&p, &ws, verify) {
                 let run = running.get(&stage);
                 let elapsed = run.map(|r| now.saturating_sub(r.started_secs));
@@ -361,13 +363,21 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                         "running": run.is_some(),
                         "elapsed_seconds": elapsed,
                         "job_id": run.and_then(|r| r.job_id.clone()),
+                        "job_state": run.and_then(|r| r.job_id.as_ref()).and_then(|j| job_states.get(j)),
                         "outputs": outputs,
                         "reason": reason.as_ref().map(|r| serde_json::to_value(r).unwrap_or_default()),
                         "message": reason.as_ref().map(|r| r.to_string()),
                     });
                     println!("{v}");
                 } else if let Some(r) = run {
-                    let job = r.job_id.as_deref().map(|j| format!(", slurm job {j}")).unwrap_or_default();
+                    let job = r
+                        .job_id
+                        .as_deref()
+                        .map(|j| match job_states.get(j) {
+                            Some(s) => format!(", slurm job {j} {s}"),
+                            None => format!(", slurm job {j}"),
+                        })
+                        .unwrap_or_default();
                     println!(
                         "running {stage}: for {} (run pid {}{job})",
                         clock::duration(elapsed.unwrap_or(0)),

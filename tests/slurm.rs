@@ -184,7 +184,8 @@ fn sigterm_of_the_controller_cancels_its_jobs() {
     });
     let job = job.unwrap();
     let st = String::from_utf8_lossy(&ws.run(&["status", "-p", "pipelines/p.toml"]).stdout).to_string();
-    assert!(st.contains(&format!("slurm job {job}")), "status shows the job: {st}");
+    assert!(st.contains(&format!("slurm job {job} ")), "status shows the job: {st}");
+    assert!(st.contains(" RUNNING") || st.contains(" PENDING"), "and its Slurm state: {st}");
     unsafe {
         libc::kill(child.id() as i32, libc::SIGTERM);
     }

@@ -250,6 +250,26 @@ impl Executor for Slurm {
     }
 }
 
+/// Slurm's state of each recorded job (`12_3` → `PENDING`), for `pipeline status`.
+/// Jobs recorded as a task range (`12_[0-7]`) get the states of their tasks joined.
+pub fn job_states(job_ids: &[String]) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    let arrays: BTreeSet<&str> = job_ids.iter().filter_map(|j| j.split('_').next()).collect();
+    for array in arrays {
+        let Some(states) = query(array) else { continue };
+        for id in job_ids.iter().filter(|j| j.split('_').next() == Some(array)) {
+            let tasks = id.split_once('_').map(|x| x.1).unwrap_or("").trim_matches(['[', ']']);
+            let (a, b) = tasks.split_once('-').unwrap_or((tasks, tasks));
+            let (Ok(a), Ok(b)) = (a.parse::<usize>(), b.parse::<usize>()) else { continue };
+            let seen: BTreeSet<&str> = (a..=b).filter_map(|t| states.get(&t)).map(|s| s.state.as_str()).collect();
+            if !seen.is_empty() {
+                out.insert(id.clone(), seen.into_iter().collect::<Vec<_>>().join("/"));
+            }
+        }
+    }
+    out
+}
+
 fn record_job(dirs: &Dirs, pipeline: &str, stage: &str, job: &str) {
     let path = dirs.running_file(pipeline, stage);
     if let Ok(mut rec) = std::fs::read(&path)
