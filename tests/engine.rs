@@ -1,58 +1,10 @@
 //! The engine through the real binary, in temporary workspaces, with the
 //! generic `synth`, `scale`, `sleep` and `source` kinds.
 
-use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 
-struct Ws {
-    dir: tempfile::TempDir,
-}
-
-impl Ws {
-    fn new(pipeline: &str) -> Self {
-        let dir = tempfile::tempdir().expect("tempdir");
-        std::fs::create_dir_all(dir.path().join("pipelines")).unwrap();
-        std::fs::write(dir.path().join("pipelines/p.toml"), pipeline).unwrap();
-        Ws { dir }
-    }
-    fn path(&self, rel: &str) -> PathBuf {
-        self.dir.path().join(rel)
-    }
-    fn cmd(&self, args: &[&str]) -> Command {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_pipeline"));
-        c.current_dir(self.dir.path()).args(args).env("CI", "1");
-        c
-    }
-    fn run(&self, args: &[&str]) -> Output {
-        self.cmd(args).output().expect("spawn pipeline")
-    }
-    /// `run <args> -p pipelines/p.toml --json`, parsed, asserting success.
-    fn run_json(&self, args: &[&str]) -> Vec<serde_json::Value> {
-        let mut a = vec!["run"];
-        a.extend_from_slice(args);
-        a.extend_from_slice(&["-p", "pipelines/p.toml", "--json"]);
-        let out = self.run(&a);
-        assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
-        lines(&out)
-    }
-    fn write_pipeline(&self, s: &str) {
-        std::fs::write(self.path("pipelines/p.toml"), s).unwrap();
-    }
-}
-
-fn lines(out: &Output) -> Vec<serde_json::Value> {
-    String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).expect("json line")).collect()
-}
-
-fn status_of<'a>(lines: &'a [serde_json::Value], stage: &str) -> &'a str {
-    lines.iter().find(|l| l["stage"] == stage).unwrap_or_else(|| panic!("no line for {stage}"))["status"]
-        .as_str()
-        .unwrap()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).to_string()
-}
+mod common;
+use common::{lines, status_of, stderr, Ws};
 
 const CHAIN: &str = r#"
 name = "t"

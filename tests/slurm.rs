@@ -4,7 +4,7 @@
 //! `GAITLAB_REQUIRE_SLURM=1` (set by CI) makes that a failure.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -23,42 +23,8 @@ fn slurm_up() -> bool {
     up
 }
 
-struct Ws {
-    dir: tempfile::TempDir,
-}
-
-impl Ws {
-    fn new(pipeline: &str) -> Self {
-        // Under the target dir rather than /tmp: a cluster's nodes need a shared path (here: one node).
-        let dir = tempfile::tempdir().expect("tempdir");
-        std::fs::create_dir_all(dir.path().join("pipelines")).unwrap();
-        std::fs::write(dir.path().join("pipelines/p.toml"), pipeline).unwrap();
-        Ws { dir }
-    }
-    fn path(&self, rel: &str) -> PathBuf {
-        self.dir.path().join(rel)
-    }
-    fn cmd(&self, args: &[&str]) -> Command {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_pipeline"));
-        c.current_dir(self.dir.path()).args(args).env("CI", "1");
-        c
-    }
-    fn run(&self, args: &[&str]) -> Output {
-        self.cmd(args).output().expect("spawn pipeline")
-    }
-}
-
-fn lines(out: &Output) -> Vec<serde_json::Value> {
-    String::from_utf8_lossy(&out.stdout).lines().filter_map(|l| serde_json::from_str(l).ok()).collect()
-}
-
-fn line<'a>(lines: &'a [serde_json::Value], stage: &str) -> &'a serde_json::Value {
-    lines.iter().find(|l| l["stage"] == stage).unwrap_or_else(|| panic!("no line for {stage} in {lines:?}"))
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).to_string()
-}
+mod common;
+use common::{line, lines, stderr, Ws};
 
 /// Polls until `f` holds (or panics after `secs`).
 fn wait_for(secs: u64, what: &str, mut f: impl FnMut() -> bool) {
