@@ -578,3 +578,56 @@ fn gc_keeps_what_the_state_needs_and_removes_the_rest() {
     assert_eq!(r.iter().find(|l| l["stage"] == "a").unwrap()["restored"], serde_json::Value::Null, "recomputed");
     assert_eq!(status_of(&r, "a"), "ran");
 }
+
+/// Issue 11: a chain written once with `foreach` is the same as written by hand.
+#[test]
+fn foreach_stamps_out_a_chain_with_offsets_and_ranges() {
+    let ws = Ws::new(
+        "name = \"t\"\nseed = 1\n\
+         [stages.\"d{i}\"]\nkind = \"synth\"\nforeach = { i = [1, 2, 3] }\nparams = { rows = \"{i}\" }\n\
+         [stages.\"acc{i}\"]\nkind = \"sleep\"\nforeach = { i = [2, 3] }\ninputs = { after = [\"d{1..i}.data\", \"acc{i-1}.out\"] }\nparams = { seconds = 0.0 }\n\
+         [stages.acc1]\nkind = \"sleep\"\nparams = { seconds = 0.0 }\n",
+    );
+    let r = ws.run_json(&["all"]);
+    let mut names: Vec<&str> = r.iter().filter_map(|l| l["stage"].as_str()).collect();
+    names.sort();
+    assert_eq!(names, ["acc1", "acc2", "acc3", "d1", "d2", "d3"]);
+    assert_eq!(common::line(&r, "d3")["metrics"]["rows"], 3.0, "a whole-string {{i}} is the number");
+    // The edges of the expansion, from the Mermaid graph: `sN["name<br/>…` and `sA -->|…| sB`.
+    let dag = String::from_utf8_lossy(&ws.run(&["dag", "-p", "pipelines/p.toml"]).stdout).to_string();
+    let name = |id: &str| {
+        dag.lines()
+            .find_map(|l| {
+                l.trim().strip_prefix(&format!("{id}[\"")).map(|r| r.split("<br/>").next().unwrap().to_string())
+            })
+            .unwrap()
+    };
+    let mut edges: Vec<(String, String)> = dag
+        .lines()
+        .filter(|l| l.contains("-->"))
+        .map(|l| {
+            let t: Vec<&str> = l.split_whitespace().collect();
+            (name(t[0]), name(t[2]))
+        })
+        .collect();
+    edges.sort();
+    let want = [
+        ("acc1", "acc2"),
+        ("acc2", "acc3"),
+        ("d1", "acc2"),
+        ("d1", "acc3"),
+        ("d2", "acc2"),
+        ("d2", "acc3"),
+        ("d3", "acc3"),
+    ];
+    assert_eq!(edges, want.map(|(a, b)| (a.to_string(), b.to_string())), "{dag}");
+    let bad = invalid("name = \"t\"\nseed = 1\n[stages.\"x{i}\"]\nkind = \"scale\"\nforeach = { i = [1] }\ninputs = { data = \"y{j}.data\" }\n");
+    assert!(
+        bad.starts_with(
+            "error: pipelines/p.toml:6:19: stage `x{i}`: `{j}`: `j` is not a loop variable of this stage (foreach: i)"
+        ),
+        "{bad}"
+    );
+    let bad = invalid("name = \"t\"\nseed = 1\n[stages.x]\nkind = \"synth\"\nforeach = { i = [1, 2] }\n");
+    assert!(bad.contains("stage `x` loops over `i`, so its name must use it (e.g. \"x{i}\")"), "{bad}");
+}

@@ -6,6 +6,7 @@ pub mod clock;
 pub mod context;
 pub mod dag;
 pub mod executor;
+pub mod foreach;
 pub mod gc;
 pub mod lock;
 pub mod params;

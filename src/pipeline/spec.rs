@@ -99,10 +99,13 @@ pub enum ExecutorKind {
     Slurm,
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
 struct RawStage {
     kind: Spanned<String>,
+    /// Loop variable → values: the table is a template ([`super::foreach`]).
+    #[serde(default)]
+    foreach: IndexMap<String, Spanned<Vec<i64>>>,
     #[serde(default)]
     params: IndexMap<String, Spanned<toml::Value>>,
     #[serde(default)]
@@ -230,11 +233,12 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override], kinds: &'static Reg
     }
     let kind_names: Vec<&str> = kinds.iter().map(|k| k.kind()).collect();
 
+    let stages = expand_foreach(&raw.stages, &err)?;
     // Overrides must name a stage (or instance) and are checked like file values.
     for o in overrides {
         let base = o.stage.split('@').next().unwrap_or("");
-        if !raw.stages.contains_key(base) {
-            let names: Vec<&String> = raw.stages.keys().collect();
+        if !stages.iter().any(|(n, _)| n == base) {
+            let names: Vec<&String> = stages.iter().map(|(n, _)| n).collect();
             return Err(SpecError::plain(
                 file,
                 format!(
@@ -251,7 +255,7 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override], kinds: &'static Reg
     let mut instances: Vec<Instance> = Vec::new();
     let mut input_spans: BTreeMap<(String, String), Range<usize>> = BTreeMap::new();
     let mut stage_spans: BTreeMap<String, Range<usize>> = BTreeMap::new();
-    for (base, stage) in &raw.stages {
+    for (base, stage) in &stages {
         if base.contains(['@', '.', '/', ',']) || base.is_empty() {
             return Err(err(Some(stage.span()), format!("stage name `{base}` may not contain `@`, `.`, `,` or `/`")));
         }
@@ -537,6 +541,66 @@ pub fn parse(file: &Path, src: &str, overrides: &[Override], kinds: &'static Reg
         executor: raw.executor.unwrap_or_default(),
         overrides: overrides.to_vec(),
     })
+}
+
+/// Stamps out every `foreach` template (in file order, in place of the template).
+fn expand_foreach(
+    raw: &IndexMap<String, Spanned<RawStage>>,
+    err: &dyn Fn(Option<Range<usize>>, String) -> SpecError,
+) -> Result<Vec<(String, Spanned<RawStage>)>, SpecError> {
+    use super::foreach::{combinations, subst, subst_list_item, subst_value, TemplateError};
+    let mut out: Vec<(String, Spanned<RawStage>)> = Vec::new();
+    for (name, stage) in raw {
+        let st = stage.get_ref();
+        if st.foreach.is_empty() {
+            out.push((name.clone(), stage.clone()));
+            continue;
+        }
+        let at =
+            |span: Range<usize>| move |e: TemplateError| err(Some(span.clone()), format!("stage `{name}`: {}", e.0));
+        let mut vars = Vec::new();
+        for (k, vs) in &st.foreach {
+            if vs.get_ref().is_empty() {
+                return Err(err(Some(vs.span()), format!("stage `{name}`: foreach `{k}` needs at least one value")));
+            }
+            if !name.contains(&format!("{{{k}")) {
+                return Err(err(
+                    Some(stage.span()),
+                    format!("stage `{name}` loops over `{k}`, so its name must use it (e.g. \"{name}{{{k}}}\")"),
+                ));
+            }
+            vars.push((k.clone(), vs.get_ref().clone()));
+        }
+        for env in combinations(&vars) {
+            let mut s = st.clone();
+            s.foreach.clear();
+            let n = subst(name, &env).map_err(at(stage.span()))?;
+            for v in s.params.values_mut() {
+                *v = Spanned::new(v.span(), subst_value(v.get_ref(), &env).map_err(at(v.span()))?);
+            }
+            for refs in s.inputs.values_mut() {
+                let r = match refs.get_ref() {
+                    InputRefs::One(x) => InputRefs::One(subst(x, &env).map_err(at(refs.span()))?),
+                    InputRefs::Many(xs) => {
+                        let mut list = Vec::new();
+                        for x in xs {
+                            list.extend(subst_list_item(x, &env).map_err(at(refs.span()))?);
+                        }
+                        InputRefs::Many(list)
+                    }
+                };
+                *refs = Spanned::new(refs.span(), r);
+            }
+            for o in s.outputs.values_mut() {
+                *o = Spanned::new(o.span(), subst(o.get_ref(), &env).map_err(at(o.span()))?);
+            }
+            if raw.contains_key(&n) || out.iter().any(|(m, _)| *m == n) {
+                return Err(err(Some(stage.span()), format!("stage `{name}` makes `{n}`, which is already a stage")));
+            }
+            out.push((n, Spanned::new(stage.span(), s)));
+        }
+    }
+    Ok(out)
 }
 
 /// Kahn's algorithm, keeping file order among ready instances.
