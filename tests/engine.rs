@@ -368,7 +368,7 @@ fn invalid_files_name_file_line_column() {
     );
     assert_eq!(
         invalid("name = \"t\"\nseed = 1\n[stages.a]\nkind = \"synth\"\nparms = { rows = 3 }\n").lines().next().unwrap(),
-        "error: pipelines/p.toml:5:1: unknown field `parms`, expected one of `kind`, `params`, `inputs`, `matrix`, `outputs`, `resources`"
+        "error: pipelines/p.toml:5:1: unknown field `parms`, expected one of `kind`, `foreach`, `params`, `inputs`, `matrix`, `outputs`, `resources`"
     );
 }
 
