@@ -204,3 +204,42 @@ fn bad_data_errors_name_file_column_and_row() {
     let e = gpc_train::GpcTrain::check(&gp).unwrap_err();
     assert!(e.message.contains("probit"), "{}", e.message);
 }
+
+/// Issue 14: a grouped split never puts one group on both sides, and fills train
+/// with whole groups until it has at least `train` rows.
+#[test]
+fn a_grouped_split_keeps_every_group_on_one_side() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let src = d.join("data.parquet");
+    // 12 groups of 10 rows ("stances").
+    let t = table(120).i64("meta_stance", "", (0..120).map(|i| i / 10).collect());
+    data::write_parquet(&src, &t, &Default::default()).unwrap();
+    let c = ctx(d, "split", &[("data", vec![src.clone()])], &[("train", "train.parquet"), ("test", "test.parquet")]);
+    let groups_of = |file: &str| -> std::collections::BTreeSet<i64> {
+        let df = data::read_table(&d.join(file)).unwrap();
+        df.column("meta_stance").unwrap().i64().unwrap().into_no_null_iter().collect()
+    };
+    for seed in [1, 2, 3] {
+        let sp: split::SplitParams = params(&format!("train = 75\ngroup = \"meta_stance\"\nseed = {seed}"));
+        let m = split::Split::run(&sp, &c).unwrap();
+        assert_eq!((m["train_rows"], m["test_rows"]), (80.0, 40.0), "whole groups: 75 rounds up to 8 groups");
+        assert_eq!((m["train_groups"], m["test_groups"]), (8.0, 4.0));
+        let (tr, te) = (groups_of("train.parquet"), groups_of("test.parquet"));
+        assert!(tr.is_disjoint(&te), "seed {seed}: {tr:?} and {te:?} share a group");
+        assert_eq!(tr.len() + te.len(), 12);
+    }
+    // A random split of the same table does mix groups (so the test above can fail).
+    let sp: split::SplitParams = params("train = 75\nseed = 1");
+    split::Split::run(&sp, &c).unwrap();
+    assert!(!groups_of("train.parquet").is_disjoint(&groups_of("test.parquet")));
+    // Every group in train leaves no test rows: an error that says so.
+    let sp: split::SplitParams = params("train = 115\ngroup = \"meta_stance\"");
+    let e = split::Split::run(&sp, &c).unwrap_err().to_string();
+    assert!(e.contains("takes all 12 groups of `meta_stance`, leaving no test rows"), "{e}");
+    let bad = split::SplitParams::from_raw(
+        &toml::from_str::<toml::Table>("group = \"a\"\nstratify = \"b\"").unwrap().into_iter().collect(),
+    )
+    .unwrap();
+    assert!(split::Split::check(&bad).unwrap_err().message.contains("cannot be combined"));
+}

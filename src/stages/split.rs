@@ -5,7 +5,11 @@
 //! `derive_seed(pipeline seed, "split:<seed>")`, so changing either seed
 //! changes the split and the result is the same on any machine and thread count.
 //! With `stratify`, each distinct value of that column is split in the same
-//! proportion (largest-remainder rounding, so the total is exact).
+//! proportion (largest-remainder rounding, so the total is exact). With
+//! `group`, no value of that column (e.g. the stance a row starts from) is on
+//! both sides: whole groups, in a seeded order, go to train until it holds at
+//! least `train` rows, so test accuracy measures generalisation to unseen
+//! groups rather than interpolation within known ones.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -26,6 +30,8 @@ crate::stage_params! {
         stratify: Option<String> = None, unit "";
         /// Seed of the permutation, mixed with the pipeline seed.
         seed: u64 = 0, unit "";
+        /// Column whose values are never split: whole groups go to train until it has at least `train` rows; none by default.
+        group: Option<String> = None, unit "";
     }
 }
 
@@ -46,6 +52,12 @@ impl Stage for Split {
         ]
     }
     fn check(p: &SplitParams) -> Result<(), super::params::ParamError> {
+        if p.stratify.is_some() && p.group.is_some() {
+            return Err(super::params::ParamError {
+                key: Some("group".into()),
+                message: "`group` and `stratify` cannot be combined: give one".into(),
+            });
+        }
         let ok =
             p.train.is_finite() && ((p.train > 0.0 && p.train < 1.0) || (p.train >= 1.0 && p.train.fract() == 0.0));
         if !ok {
@@ -65,20 +77,54 @@ impl Stage for Split {
         let n = table.rows();
         let n_train = train_count(p.train, n).with_context(|| format!("{}: cannot split {n} rows", path.display()))?;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(derive_seed(ctx.seed, &format!("split:{}", p.seed)));
+        let column = |col: &str, what: &str| {
+            table.column(col).ok_or_else(|| {
+                let names: Vec<&str> = table.columns.iter().map(|c| c.name.as_str()).collect();
+                anyhow::anyhow!("{}: {what} column `{col}` not found (columns: {})", path.display(), names.join(", "))
+            })
+        };
+        if let Some(col) = &p.group {
+            let c = column(col, "group")?;
+            let mut groups: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+            for i in 0..n {
+                groups.entry(cell_key(&c.data, i)).or_default().push(i);
+            }
+            let mut order: Vec<&Vec<usize>> = groups.values().collect();
+            order.shuffle(&mut rng);
+            let mut train_idx = Vec::new();
+            let mut taken = 0;
+            while train_idx.len() < n_train && taken < order.len() {
+                train_idx.extend_from_slice(order[taken]);
+                taken += 1;
+            }
+            if taken == order.len() {
+                bail!(
+                    "{}: `train` = {} rows takes all {} groups of `{col}`, leaving no test rows; lower `train`",
+                    path.display(),
+                    p.train,
+                    order.len()
+                );
+            }
+            let mut test_idx: Vec<usize> = order[taken..].iter().flat_map(|g| g.iter().copied()).collect();
+            train_idx.sort_unstable();
+            test_idx.sort_unstable();
+            let meta = ctx.file_meta();
+            data::write_parquet(ctx.output("train")?, &take_rows(&table, &train_idx), &meta)?;
+            data::write_parquet(ctx.output("test")?, &take_rows(&table, &test_idx), &meta)?;
+            return Ok(Metrics::from([
+                ("train_rows".into(), train_idx.len() as f64),
+                ("test_rows".into(), test_idx.len() as f64),
+                ("train_groups".into(), taken as f64),
+                ("test_groups".into(), (order.len() - taken) as f64),
+            ]));
+        }
         let mut groups: BTreeMap<String, Vec<usize>> = BTreeMap::new();
         match &p.stratify {
             None => {
                 groups.insert(String::new(), (0..n).collect());
             }
             Some(col) => {
-                let c = table.column(col).ok_or_else(|| {
-                    let names: Vec<&str> = table.columns.iter().map(|c| c.name.as_str()).collect();
-                    anyhow::anyhow!(
-                        "{}: stratify column `{col}` not found (columns: {})",
-                        path.display(),
-                        names.join(", ")
-                    )
-                })?;
+                let c = column(col, "stratify")?;
                 for i in 0..n {
                     groups.entry(cell_key(&c.data, i)).or_default().push(i);
                 }
