@@ -631,3 +631,30 @@ fn foreach_stamps_out_a_chain_with_offsets_and_ranges() {
     let bad = invalid("name = \"t\"\nseed = 1\n[stages.x]\nkind = \"synth\"\nforeach = { i = [1, 2] }\n");
     assert!(bad.contains("stage `x` loops over `i`, so its name must use it (e.g. \"x{i}\")"), "{bad}");
 }
+
+/// Regression: `--jobs 2` ran one stage at a time (the capacity check counted
+/// each launch twice).
+#[test]
+fn jobs_2_runs_two_independent_stages_at_once() {
+    let ws = Ws::new(
+        "name = \"t\"\nseed = 1\n[stages.x]\nkind = \"sleep\"\nparams = { seconds = 3.0 }\n\
+         [stages.y]\nkind = \"sleep\"\nparams = { seconds = 3.0, bytes = 2048 }\n",
+    );
+    let mut child = ws
+        .cmd(&["run", "all", "-p", "pipelines/p.toml", "--jobs", "2"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut most = 0;
+    for _ in 0..60 {
+        let st = status_lines(&ws);
+        most = most.max(st.lines().filter(|l| l.starts_with("running")).count());
+        if most == 2 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert!(child.wait().unwrap().success());
+    assert_eq!(most, 2, "both stages ran at the same time");
+}

@@ -372,7 +372,7 @@ pub fn run(
                     pending.remove(k);
                     continue;
                 }
-                if !opts.dry_run && inflight.len() + batch.len() >= executor.capacity() {
+                if !opts.dry_run && inflight.len() >= executor.capacity() {
                     k += 1;
                     continue;
                 }
