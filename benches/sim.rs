@@ -1,0 +1,71 @@
+//! Biped simulation throughput (issue 13): one stair trial of the dataset
+//! (world construction included), and one simulated second of each gait on
+//! flat ground from its steady gait (10 s after the start state).
+//!
+//! `cargo bench --bench sim`. Throughput is in physics steps (1 ms of
+//! simulated time each): criterion's "elem/s" divided by 1000 is simulated
+//! seconds per wall second on one core.
+
+use std::sync::Arc;
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use gaitlab::sim::biped::dataset::{self as ds, DatasetConfig, Reference};
+use gaitlab::sim::biped::episode::DT;
+use gaitlab::sim::biped::{Episode, GaitSet};
+
+fn steady(gaits: &Arc<GaitSet>, g: usize) -> Episode {
+    let mut ep = ds::start_episode(gaits, g, DT);
+    assert!(ds::run_with(&mut ep, 10.0, |_, _| None).is_none(), "gait {g} fell in its first 10 s");
+    ep
+}
+
+fn bench(c: &mut Criterion) {
+    let gaits = Arc::new(GaitSet::builtin());
+
+    let mut g = c.benchmark_group("sim");
+    g.sample_size(10);
+    g.warm_up_time(std::time::Duration::from_millis(500));
+    g.measurement_time(std::time::Duration::from_secs(3));
+
+    // One simulated second per gait on flat ground (the clone is set-up, not timed).
+    g.throughput(Throughput::Elements(1000));
+    for (i, gait) in gaits.gaits.iter().enumerate() {
+        let ep = steady(&gaits, i);
+        g.bench_function(format!("flat_1s_{}", gait.name), |b| {
+            b.iter_batched(
+                || ep.clone(),
+                |mut e| {
+                    for _ in 0..1000 {
+                        e.step();
+                    }
+                    assert!(e.fallen.is_none());
+                    e
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
+
+    // One dataset trial: the first stance of a small stance pool, a 15 cm
+    // stair 1 m ahead, high step (it climbs, so the trial runs past the stair).
+    let cfg = DatasetConfig { stances: 4, ..DatasetConfig::default() };
+    let sources = ds::sample_sources(&gaits, &cfg);
+    let reference = Reference::from_normal(&sources.normal);
+    let stances = ds::pick_stances(sources.pools, &cfg, 1);
+    let high = gaits.index("high_step").unwrap();
+    let trial = || ds::stair_trial(&gaits, &reference, &cfg, &stances[0].body, 1.0, 0.15, high);
+    let r = trial();
+    let steps = (r.time_s / DT).round() as u64;
+    g.throughput(Throughput::Elements(steps));
+    g.bench_function(format!("stair_trial_high_step_{}ms_{}", steps, r.reason.as_str()), |b| {
+        b.iter(|| {
+            let t = trial();
+            assert_eq!(t.reason, r.reason);
+            t
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
