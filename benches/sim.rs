@@ -5,6 +5,10 @@
 //! `cargo bench --bench sim`. Throughput is in physics steps (1 ms of
 //! simulated time each): criterion's "elem/s" divided by 1000 is simulated
 //! seconds per wall second on one core.
+//!
+//! `GAITLAB_SIM_FIXED_WORK=1` skips criterion and runs a fixed, deterministic
+//! workload once (2 s of walk on flat ground and one stair trial from the
+//! start state), for instruction counts under `valgrind --tool=callgrind`.
 
 use std::sync::Arc;
 
@@ -19,8 +23,24 @@ fn steady(gaits: &Arc<GaitSet>, g: usize) -> Episode {
     ep
 }
 
+/// The fixed workload of `GAITLAB_SIM_FIXED_WORK` (no stance sampling, so it is short).
+fn fixed_work(gaits: &Arc<GaitSet>) {
+    let mut ep = ds::start_episode(gaits, 0, DT);
+    for _ in 0..2000 {
+        ep.step();
+    }
+    let empty = Reference { sets: vec![Vec::new(); gaits.gaits.len()] };
+    let body = gaitlab::sim::biped::Coords::simbicon_start().to_body();
+    let r = ds::stair_trial(gaits, &empty, &DatasetConfig::default(), &body, 1.0, 0.15, 2);
+    println!("walk hip x after 2 s {:.6}; stair trial {} after {:.3} s", ep.hip().0, r.reason.as_str(), r.time_s);
+}
+
 fn bench(c: &mut Criterion) {
     let gaits = Arc::new(GaitSet::builtin());
+    if std::env::var_os("GAITLAB_SIM_FIXED_WORK").is_some() {
+        fixed_work(&gaits);
+        return;
+    }
 
     let mut g = c.benchmark_group("sim");
     g.sample_size(10);

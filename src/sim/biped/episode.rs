@@ -209,14 +209,15 @@ impl Episode {
         }
         let b = self.body();
         let tau = if self.passive { [0.0; 6] } else { torques(&self.gaits.gaits[self.fsm.gait], self.fsm, &b) };
-        for h in &self.links {
-            self.bodies[*h].reset_torques(false);
-        }
-        for (j, &(p, c, _, _)) in JOINTS.iter().enumerate() {
-            let t = tau[j] as f32;
-            self.bodies[self.links[c]].add_torque(t, true);
-            self.bodies[self.links[p]].add_torque(-t, true);
-        }
+        self.set_joint_torques(&tau);
+        self.advance_physics();
+        self.time += self.dt;
+        self.t_state += self.dt;
+        self.after_physics()
+    }
+
+    /// One rapier step with the torques set.
+    fn advance_physics(&mut self) {
         self.pipeline.0.step(
             Vector::new(0.0, -9.81),
             &self.params,
@@ -232,9 +233,33 @@ impl Episode {
             &(),
             &(),
         );
-        self.time += self.dt;
-        self.t_state += self.dt;
+    }
 
+    /// Replaces the torques on the links with joint torques `tau` (+τ on the
+    /// child, −τ on the parent of each joint, index as [`JOINTS`]).
+    ///
+    /// The net torque of each link is summed in f32 in the order in which 12
+    /// separate `add_torque` calls (joint by joint, child then parent) would
+    /// accumulate it in rapier, so the torques are bit-identical to those
+    /// calls; each body is borrowed mutably once instead of three or four
+    /// times (every mutable borrow goes through rapier's change tracking).
+    fn set_joint_torques(&mut self, tau: &[f64; 6]) {
+        let mut net = [0.0f32; LINKS];
+        for (j, &(p, c, _, _)) in JOINTS.iter().enumerate() {
+            let t = tau[j] as f32;
+            net[c] += t;
+            net[p] += -t;
+        }
+        for (h, t) in self.links.iter().zip(net) {
+            let rb = &mut self.bodies[*h];
+            rb.reset_torques(false);
+            rb.add_torque(t, true);
+        }
+    }
+
+    /// Reads the contacts and the torso angle after a physics step, then
+    /// advances the FSM.
+    fn after_physics(&mut self) -> StepEvent {
         self.foot_contact = [false; 2];
         for pair in self.narrow_phase.contact_pairs() {
             if !pair.has_any_active_contact() {
@@ -309,5 +334,41 @@ mod tests {
             assert!((r.links[i].angle - b.links[i].angle).abs() < 1e-6);
             assert!((r.links[i].omega - b.links[i].omega).abs() < 1e-5);
         }
+    }
+
+    /// The one-borrow-per-body torque path gives the same bits as the
+    /// 12 separate `add_torque` calls it replaced, step after step.
+    #[test]
+    fn net_link_torques_match_separate_add_torque_calls() {
+        let mut a = start(0, 1);
+        let mut b = start(0, 1);
+        let mut events = 0;
+        for _ in 0..1500 {
+            let tau = torques(&a.gaits.gaits[a.fsm.gait], a.fsm, &a.body());
+            assert!(tau.iter().all(|t| *t != 0.0), "{tau:?}");
+            a.set_joint_torques(&tau);
+            for h in &b.links {
+                b.bodies[*h].reset_torques(false);
+            }
+            for (j, &(p, c, _, _)) in JOINTS.iter().enumerate() {
+                let t = tau[j] as f32;
+                b.bodies[b.links[c]].add_torque(t, true);
+                b.bodies[b.links[p]].add_torque(-t, true);
+            }
+            for h in &a.links {
+                assert_eq!(a.bodies[*h].user_torque().to_bits(), b.bodies[*h].user_torque().to_bits());
+            }
+            a.advance_physics();
+            b.advance_physics();
+            for e in [&mut a, &mut b] {
+                e.time += e.dt;
+                e.t_state += e.dt;
+            }
+            let (ea, eb) = (a.after_physics(), b.after_physics());
+            assert_eq!(ea, eb);
+            events += (ea != StepEvent::None) as usize;
+            assert_eq!(a.body(), b.body());
+        }
+        assert!(events >= 4, "only {events} touchdowns in 1.5 s");
     }
 }
