@@ -42,13 +42,16 @@ def main():
         print("blas:", [(i.get("internal_api"), i.get("num_threads"), i.get("architecture")) for i in threadpool_info()])
     except ImportError:
         pass
-    times = []
+    times, cpus = [], []
     for _ in range(a.reps):
         k = ConstantKernel(1.0) * RBF(1.0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         gpc = GaussianProcessClassifier(kernel=k).fit(x, y)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    # CPU time (all threads of this process) is the steadier figure on a shared machine.
     print(f"sklearn n={a.n} d={a.d}: fit {min(times):.3f} s (min of {a.reps}: {', '.join(f'{t:.3f}' for t in times)}), "
+          f"cpu {min(cpus):.3f} s (min; {', '.join(f'{t:.3f}' for t in cpus)}), "
           f"lml {gpc.log_marginal_likelihood_value_:.6f}, kernel {gpc.kernel_}")
 
 

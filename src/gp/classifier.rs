@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ep::{ep_fit, ep_gradient, EpOptions};
 use super::kernel::{Inputs, Kernel};
-use super::laplace::{laplace_gradient, laplace_mode, laplace_predict_latent, NewtonOptions};
+use super::laplace::{laplace_gradient, laplace_mode_in, laplace_predict_latent, NewtonOptions};
 use super::likelihood::Likelihood;
 use super::linalg::{b_matrix, chol_in_place};
 use super::optimise::{minimize, OptOptions, StopReason};
@@ -118,12 +118,13 @@ fn evaluate(
     kernel: &Kernel,
     warm: &Warm,
     with_grad: bool,
+    spare: Option<Mat<f64>>,
 ) -> Result<Eval, GpError> {
     let k = kernel.gram(x);
     match cfg.method {
         Method::Laplace => {
             let wa = if let Warm::Laplace(a) = warm { Some(a.as_slice()) } else { None };
-            let p = laplace_mode(&k, y, cfg.likelihood, wa, cfg.newton)?;
+            let p = laplace_mode_in(&k, y, cfg.likelihood, wa, cfg.newton, spare)?;
             let grad = with_grad.then(|| laplace_gradient(kernel, x, &k, &p));
             Ok(Eval {
                 lml: p.lml,
@@ -143,7 +144,7 @@ fn evaluate(
             }
             let ws = if let Warm::Ep(t, n) = warm { Some((t.as_slice(), n.as_slice())) } else { None };
             let p = ep_fit(&k, y, ws, cfg.ep)?;
-            let grad = with_grad.then(|| ep_gradient(kernel, x, &p));
+            let grad = with_grad.then(|| ep_gradient(kernel, x, &k, &p));
             Ok(Eval {
                 lml: p.log_z,
                 grad,
@@ -194,13 +195,16 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         for (r, start) in restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed).into_iter().enumerate() {
             let warm = RefCell::new(Warm::None);
             let inner_cell = RefCell::new(0usize);
+            // The previous evaluation's n × n factor, refilled by the next one.
+            let spare = RefCell::new(None);
             let obj = |theta: &[f64]| -> (f64, Vec<f64>) {
                 let k = Kernel { kind: cfg.kernel.kind, theta: theta.to_vec() };
                 let w = warm.borrow().clone();
-                match evaluate(&search_cfg, x, y, &k, &w, true) {
+                match evaluate(&search_cfg, x, y, &k, &w, true, spare.take()) {
                     Ok(e) => {
                         *inner_cell.borrow_mut() += e.inner;
                         *warm.borrow_mut() = e.warm;
+                        *spare.borrow_mut() = Some(e.l);
                         (-e.lml, e.grad.unwrap_or_default().iter().map(|g| -g).collect())
                     }
                     Err(_) => (f64::INFINITY, vec![f64::NAN; theta.len()]),
@@ -218,7 +222,7 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
             best.ok_or_else(|| GpError::NonFinite { what: "approximate marginal likelihood at every start".into() })?;
         (Kernel { kind: cfg.kernel.kind, theta }, FitReport { evaluations, iterations, stop, best_start }, warm)
     };
-    let e = evaluate(cfg, x, y, &kernel, &warm, false)?;
+    let e = evaluate(cfg, x, y, &kernel, &warm, false, None)?;
     inner += e.inner;
     Ok(GpcFit {
         kernel,

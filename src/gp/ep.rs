@@ -33,7 +33,7 @@ use faer::Mat;
 use super::kernel::{Inputs, Kernel};
 use super::laplace::posterior_variance_diag;
 use super::linalg::{
-    chol_in_place, dot, half_log_det, inverse_from_chol, inverse_from_chol_inverse, mat_t_vec, par, solve_lower,
+    chol_b_in_place, dot, half_log_det, inverse_from_chol, inverse_from_chol_inverse, mat_t_vec, par, solve_lower,
     solve_lower_t,
 };
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
@@ -108,8 +108,7 @@ fn marginals(
         Some((a, b)) if a.nrows() == n && b.nrows() == n => (a, b),
         _ => (Mat::<f64>::zeros(n, n), Mat::<f64>::zeros(n, n)),
     };
-    super::linalg::fill_b_matrix(&mut l, k, &sw, 0.0);
-    let jitter = chol_in_place(&mut l, "ep B = I + S½KS½")?;
+    let jitter = chol_b_in_place(&mut l, k, &sw, "ep B = I + S½KS½")?;
     // diag Σ from diag(B⁻¹) = squared column norms of L⁻¹ (one triangular
     // inverse, n³/3), with exact column solves where that is imprecise.
     faer::linalg::triangular_inverse::invert_lower_triangular(l_inv.as_mut(), l.as_ref(), par());
@@ -270,8 +269,9 @@ pub fn ep_fit(
     })
 }
 
-/// ∂ log Z_EP/∂θ (Alg. 5.2) at converged sites.
-pub fn ep_gradient(kernel: &Kernel, x: &Inputs, post: &EpPosterior) -> Vec<f64> {
+/// ∂ log Z_EP/∂θ (Alg. 5.2) at converged sites; `k` is the Gram matrix the
+/// sites were fitted with.
+pub fn ep_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &EpPosterior) -> Vec<f64> {
     let n = x.n;
     let sw = &post.sqrt_tau;
     let mut r =
@@ -281,7 +281,7 @@ pub fn ep_gradient(kernel: &Kernel, x: &Inputs, post: &EpPosterior) -> Vec<f64> 
             r[(i, j)] *= sw[i] * sw[j];
         }
     }
-    let con = kernel.contract(x, Some(r.as_ref()), &[&post.b]);
+    let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.b]);
     (0..kernel.theta.len()).map(|j| 0.5 * dot(&post.b, &con.products[j][0]) - 0.5 * con.trace[j]).collect()
 }
 
@@ -326,7 +326,7 @@ mod tests {
             let k = kern.gram(&x);
             let p = ep_fit(&k, &y, None, opts).unwrap();
             assert!(p.converged, "{} sweeps", p.sweeps);
-            let g = ep_gradient(&kern, &x, &p);
+            let g = ep_gradient(&kern, &x, &k, &p);
             for j in 0..kern.theta.len() {
                 let h = 1e-5;
                 let mut tp = kern.theta.clone();

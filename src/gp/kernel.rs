@@ -171,26 +171,42 @@ impl Kernel {
         x.data.chunks(x.d.max(1)).flat_map(|r| r.iter().zip(&s).map(|(a, b)| a * b)).collect()
     }
 
-    /// The Gram matrix K(X, X), noise on the diagonal included, built column by
-    /// column in parallel (each entry is computed independently, so the result
-    /// does not depend on the thread count).
+    /// Scaled inputs stored dimension by dimension (entry t·n + i is point i's
+    /// coordinate t times s_t), so that loops over points vectorise.
+    fn scaled_by_dim(&self, x: &Inputs) -> Vec<f64> {
+        let (n, d) = (x.n, x.d);
+        let s = self.scales(d);
+        let mut out = vec![0.0; n * d];
+        for (t, st) in s.iter().enumerate() {
+            let o = &mut out[t * n..(t + 1) * n];
+            for (i, v) in o.iter_mut().enumerate() {
+                *v = x.data[i * d + t] * st;
+            }
+        }
+        out
+    }
+
+    /// The Gram matrix K(X, X), noise on the diagonal included. The lower
+    /// triangle is built column by column in parallel and mirrored (K is
+    /// exactly symmetric: (a − b)² = (b − a)²); each entry is computed
+    /// independently, so the result does not depend on the thread count.
     pub fn gram(&self, x: &Inputs) -> Mat<f64> {
         let n = x.n;
         let d = x.d;
-        let xs = self.scaled(x);
+        let xt = self.scaled_by_dim(x);
         let sf2 = self.signal_variance();
         let noise = self.noise_variance();
         let mut k = Mat::<f64>::zeros(n, n);
         k.par_col_iter_mut().enumerate().for_each(|(j, col)| {
             let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
-            let xj = &xs[j * d..(j + 1) * d];
-            for (i, out) in col.iter_mut().enumerate() {
-                let xi = &xs[i * d..(i + 1) * d];
-                let r2: f64 = xi.iter().zip(xj).map(|(a, b)| (a - b) * (a - b)).sum();
-                *out = sf2 * (-0.5 * r2).exp();
+            let low = &mut col[j..];
+            sq_dist_col(&xt, n, d, j, j, low);
+            for v in low.iter_mut() {
+                *v = sf2 * (-0.5 * *v).exp();
             }
             col[j] += noise;
         });
+        super::linalg::symmetrize_from_lower(&mut k);
         k
     }
 
@@ -217,15 +233,32 @@ impl Kernel {
     /// complement) and ∂K_j·v for each v in `vecs`. One parallel pass over
     /// columns; per-column results are summed in column order (deterministic).
     pub fn contract(&self, x: &Inputs, m: Option<MatRef<'_, f64>>, vecs: &[&[f64]]) -> Contraction {
+        self.contract_with_gram(x, None, m, vecs)
+    }
+
+    /// [`Kernel::contract`] given this kernel's Gram matrix `gram` = K(X, X)
+    /// (as from [`Kernel::gram`]), whose entries are reused instead of
+    /// recomputing the exponentials: the result is bit for bit the same.
+    pub fn contract_with_gram(
+        &self,
+        x: &Inputs,
+        gram: Option<MatRef<'_, f64>>,
+        m: Option<MatRef<'_, f64>>,
+        vecs: &[&[f64]],
+    ) -> Contraction {
         let n = x.n;
         let d = x.d;
         let p = self.theta.len();
         let nv = vecs.len();
         let xs = self.scaled(x);
+        let xt = self.scaled_by_dim(x);
         let sf2 = self.signal_variance();
         let noise = self.noise_variance();
         let ard = self.kind.is_ard();
         let has_noise = self.kind.has_noise();
+        if let Some(g) = gram {
+            assert!(g.nrows() == n && g.ncols() == n, "gram must be n × n");
+        }
         // Per column k: [trace_j for j in 0..p] then [(∂K_j v)_k for j, v].
         let per_col: Vec<Vec<f64>> = (0..n)
             .into_par_iter()
@@ -233,14 +266,20 @@ impl Kernel {
                 let mut out = vec![0.0; p + p * nv];
                 let xk = &xs[k * d..(k + 1) * d];
                 let mcol = m.map(|m| m.col(k).try_as_col_major().expect("m must be column-major").as_slice());
+                let gcol = gram.map(|g| g.col(k).try_as_col_major().expect("gram must be column-major").as_slice());
+                // Squared distances of column k, vectorised over points, summed over
+                // dimensions in the same order as a per-entry loop (same bits).
+                let mut r2c = vec![0.0; n];
+                sq_dist_col(&xt, n, d, k, 0, &mut r2c);
                 let mut dk = vec![0.0; p];
                 for i in 0..n {
                     let xi = &xs[i * d..(i + 1) * d];
-                    let mut r2 = 0.0;
-                    for (a, b) in xi.iter().zip(xk) {
-                        r2 += (a - b) * (a - b);
-                    }
-                    let kse = sf2 * (-0.5 * r2).exp();
+                    let r2 = r2c[i];
+                    // K's own entry off the diagonal (noise only sits on it); sf²·e⁰ = sf² on it.
+                    let kse = match gcol {
+                        Some(g) if i != k => g[i],
+                        _ => sf2 * (-0.5 * r2).exp(),
+                    };
                     if ard {
                         dk[0] = kse;
                         for (t, (a, b)) in xi.iter().zip(xk).enumerate() {
@@ -285,6 +324,20 @@ impl Kernel {
     }
 }
 
+/// out[i − lo] = Σ_t (x_it − x_jt)² for points i ≥ lo, from dimension-major
+/// inputs `xt` (n points, d dims); summed over t in order, like a per-entry loop.
+fn sq_dist_col(xt: &[f64], n: usize, d: usize, j: usize, lo: usize, out: &mut [f64]) {
+    debug_assert_eq!(out.len(), n - lo);
+    out.fill(0.0);
+    for t in 0..d {
+        let xj = xt[t * n + j];
+        for (o, a) in out.iter_mut().zip(&xt[t * n + lo..(t + 1) * n]) {
+            let diff = a - xj;
+            *o += diff * diff;
+        }
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -324,6 +377,37 @@ pub(crate) mod tests {
                 let want = g[(i, 2)] - if i == 2 { k.noise_variance() } else { 0.0 };
                 assert!((c[i] - want).abs() < 1e-14);
             }
+        }
+    }
+
+    #[test]
+    fn gram_and_contraction_with_gram_are_bit_identical_to_per_entry_formulas() {
+        let (n, d) = (70, 5);
+        let x = random_inputs(n, d, 11);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let m = Mat::<f64>::from_fn(n, n, |_, _| rng.random::<f64>() - 0.5);
+        let v: Vec<f64> = (0..n).map(|i| (i as f64 * 0.61).cos()).collect();
+        for k in kinds(d) {
+            // The row-major per-entry formula the Gram matrix must reproduce exactly.
+            let xs = k.scaled(&x);
+            let g = k.gram(&x);
+            for j in 0..n {
+                for i in 0..n {
+                    let r2: f64 = xs[i * d..(i + 1) * d]
+                        .iter()
+                        .zip(&xs[j * d..(j + 1) * d])
+                        .map(|(a, b)| (a - b) * (a - b))
+                        .sum();
+                    let want = k.signal_variance() * (-0.5 * r2).exp() + if i == j { k.noise_variance() } else { 0.0 };
+                    assert_eq!(g[(i, j)].to_bits(), want.to_bits(), "{:?} ({i}, {j})", k.kind);
+                }
+            }
+            let a = k.contract(&x, Some(m.as_ref()), &[&v]);
+            let b = k.contract_with_gram(&x, Some(g.as_ref()), Some(m.as_ref()), &[&v]);
+            let bits = |c: &Contraction| {
+                c.trace.iter().chain(c.products.iter().flatten().flatten()).map(|t| t.to_bits()).collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&a), bits(&b), "{:?}", k.kind);
         }
     }
 

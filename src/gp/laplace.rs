@@ -22,9 +22,7 @@ use faer::Mat;
 
 use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
-use super::linalg::{
-    b_matrix, chol_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_t,
-};
+use super::linalg::{chol_b_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_t};
 use super::GpError;
 
 /// Mode-finding controls.
@@ -60,11 +58,10 @@ fn psi(a: &[f64], f: &[f64], y: &[f64], lik: Likelihood) -> f64 {
     -0.5 * dot(a, f) + y.iter().zip(f).map(|(y, f)| lik.derivs(*y, *f).logp).sum::<f64>()
 }
 
-/// B = I + W½ K W½ factored in place; returns (L, jitter).
-fn factor_b(k: &Mat<f64>, sqrt_w: &[f64]) -> Result<(Mat<f64>, f64), GpError> {
-    let mut b = b_matrix(k, sqrt_w, 0.0);
-    let jitter = chol_in_place(&mut b, "laplace B = I + W½KW½")?;
-    Ok((b, jitter))
+/// B = I + W½ K W½ factored in place into `l` (every Newton step reuses the
+/// same n × n buffer); returns the jitter.
+fn factor_b(l: &mut Mat<f64>, k: &Mat<f64>, sqrt_w: &[f64]) -> Result<f64, GpError> {
+    chol_b_in_place(l, k, sqrt_w, "laplace B = I + W½KW½")
 }
 
 /// Finds the posterior mode (Alg. 3.1) for the Gram matrix `k` (full storage).
@@ -75,7 +72,24 @@ pub fn laplace_mode(
     warm_a: Option<&[f64]>,
     opts: NewtonOptions,
 ) -> Result<LaplacePosterior, GpError> {
+    laplace_mode_in(k, y, lik, warm_a, opts, None)
+}
+
+/// [`laplace_mode`] factoring B into `spare` when it is an n × n matrix
+/// (e.g. the factor of the previous evaluation), instead of a fresh one.
+pub fn laplace_mode_in(
+    k: &Mat<f64>,
+    y: &[f64],
+    lik: Likelihood,
+    warm_a: Option<&[f64]>,
+    opts: NewtonOptions,
+    spare: Option<Mat<f64>>,
+) -> Result<LaplacePosterior, GpError> {
     let n = y.len();
+    let mut l = match spare {
+        Some(m) if m.nrows() == n && m.ncols() == n => m,
+        _ => Mat::<f64>::zeros(n, n),
+    };
     let zero = vec![0.0; n];
     let mut a = zero.clone();
     let mut f = zero.clone();
@@ -96,7 +110,7 @@ pub fn laplace_mode(
         if iters >= opts.max_iter {
             break;
         }
-        let (l, _) = factor_b(k, &sqrt_w)?;
+        factor_b(&mut l, k, &sqrt_w)?;
         let b: Vec<f64> = (0..n).map(|i| sqrt_w[i] * sqrt_w[i] * f[i] + d[i].d1).collect();
         let kb = mat_t_vec(k.as_ref(), &b);
         let mut c: Vec<f64> = (0..n).map(|i| sqrt_w[i] * kb[i]).collect();
@@ -130,7 +144,7 @@ pub fn laplace_mode(
     }
     let d: Vec<_> = y.iter().zip(&f).map(|(y, f)| lik.derivs(*y, *f)).collect();
     let sqrt_w: Vec<f64> = d.iter().map(|d| (-d.d2).max(0.0).sqrt()).collect();
-    let (l, jitter) = factor_b(k, &sqrt_w)?;
+    let jitter = factor_b(&mut l, k, &sqrt_w)?;
     let lml = obj - half_log_det(&l);
     if !lml.is_finite() {
         return Err(GpError::NonFinite { what: "laplace log marginal likelihood".into() });
@@ -162,7 +176,7 @@ pub fn laplace_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &Laplac
         }
     }
     let s2: Vec<f64> = (0..n).map(|j| 0.5 * post_var[j] * post.d3logp[j]).collect();
-    let con = kernel.contract(x, Some(r.as_ref()), &[&post.a, &post.dlogp]);
+    let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.a, &post.dlogp]);
     (0..kernel.theta.len())
         .map(|j| {
             let s1 = 0.5 * dot(&post.a, &con.products[j][0]) - 0.5 * con.trace[j];

@@ -15,9 +15,16 @@ use rayon::prelude::*;
 
 use super::GpError;
 
-/// Parallelism for faer's blocked routines: the current rayon pool.
+/// Parallelism for faer's blocked routines: the current rayon pool, or
+/// `Par::Seq` when that pool has one thread (faer's rayon path then only adds
+/// scheduling overhead). faer's results do not depend on this choice (see the
+/// test `faer_results_do_not_depend_on_parallelism`).
 pub fn par() -> Par {
-    Par::rayon(0)
+    if rayon::current_num_threads() <= 1 {
+        Par::Seq
+    } else {
+        Par::rayon(0)
+    }
 }
 
 /// Jitter steps tried, relative to the mean diagonal: 0, then 1e-10 … 1e-2.
@@ -65,6 +72,41 @@ pub fn chol_in_place(a: &mut Mat<f64>, what: &'static str) -> Result<f64, GpErro
         {
             for j in 1..n {
                 a.col_as_slice_mut(j)[..j].fill(0.0);
+            }
+            return Ok(jitter);
+        }
+    }
+    Err(GpError::NotPositiveDefinite { what, jitter: JITTER[JITTER.len() - 1] * scale })
+}
+
+/// Fills `out` with B = I + S K S (S = diag `s`, lower triangle, as
+/// [`fill_b_matrix`]) and factors it in place like [`chol_in_place`], but a
+/// failed attempt refills B from `k` instead of restoring a saved copy, so no
+/// n × n copy or allocation is made. Returns the jitter added (absolute);
+/// same arithmetic, hence the same bits, as `chol_in_place(b_matrix(k, s, 0))`.
+pub fn chol_b_in_place(out: &mut Mat<f64>, k: &Mat<f64>, s: &[f64], what: &'static str) -> Result<f64, GpError> {
+    let n = s.len();
+    fill_b_matrix(out, k, s, 0.0);
+    let scale = if n == 0 { 1.0 } else { (0..n).map(|i| out[(i, i)]).sum::<f64>() / n as f64 };
+    if !scale.is_finite() {
+        return Err(GpError::NonFinite { what: format!("{what}: matrix diagonal") });
+    }
+    let p = par();
+    let mut mem = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(n, p, Default::default()));
+    for (attempt, rel) in JITTER.iter().enumerate() {
+        let jitter = rel * scale.abs().max(f64::MIN_POSITIVE);
+        if attempt > 0 {
+            fill_b_matrix(out, k, s, 0.0);
+            for j in 0..n {
+                out[(j, j)] += jitter;
+            }
+        }
+        let stack = MemStack::new(&mut mem);
+        if llt::factor::cholesky_in_place(out.as_mut(), Default::default(), p, stack, Default::default()).is_ok()
+            && (0..n).all(|i| out[(i, i)].is_finite() && out[(i, i)] > 0.0)
+        {
+            for j in 1..n {
+                out.col_as_slice_mut(j)[..j].fill(0.0);
             }
             return Ok(jitter);
         }
@@ -164,12 +206,18 @@ pub fn inverse_from_chol_inverse(l_inv: &Mat<f64>) -> Mat<f64> {
     out
 }
 
-/// Copies the strict lower triangle onto the upper one.
+/// Copies the strict lower triangle onto the upper one, in square tiles so
+/// that both the reads and the strided writes stay in cache.
 pub fn symmetrize_from_lower(a: &mut Mat<f64>) {
+    const T: usize = 64;
     let n = a.nrows();
-    for j in 0..n {
-        for i in j + 1..n {
-            a[(j, i)] = a[(i, j)];
+    for jb in (0..n).step_by(T) {
+        for ib in (jb..n).step_by(T) {
+            for j in jb..(jb + T).min(n) {
+                for i in ib.max(j + 1)..(ib + T).min(n) {
+                    a[(j, i)] = a[(i, j)];
+                }
+            }
         }
     }
 }
@@ -253,6 +301,89 @@ pub(crate) mod tests {
             let (y1, y2) = (mat_vec(a.as_ref(), &b), mat_t_vec(a.as_ref(), &b));
             for i in 0..n {
                 assert!((y1[i] - y2[i]).abs() < 1e-12 * n as f64, "symmetric A: A x = Aᵀ x");
+            }
+        }
+    }
+
+    #[test]
+    fn faer_results_do_not_depend_on_parallelism() {
+        // Large enough for faer's blocked, parallel code paths (block 128, recursion 64).
+        let n = 300;
+        let a = random_spd(n, 9);
+        let run = |p: Par| {
+            let mut l = a.clone();
+            let mut mem = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(n, p, Default::default()));
+            llt::factor::cholesky_in_place(
+                l.as_mut(),
+                Default::default(),
+                p,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .unwrap();
+            let mut li = Mat::<f64>::zeros(n, n);
+            faer::linalg::triangular_inverse::invert_lower_triangular(li.as_mut(), l.as_ref(), p);
+            let mut inv = Mat::<f64>::zeros(n, n);
+            let mut mem = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, p));
+            llt::inverse::inverse(inv.as_mut(), l.as_ref(), p, MemStack::new(&mut mem));
+            let mut b = Mat::<f64>::from_fn(n, 7, |i, j| ((i * 7 + j) as f64).sin());
+            faer::linalg::triangular_solve::solve_lower_triangular_in_place(l.as_ref(), b.as_mut(), p);
+            let bits = |m: &Mat<f64>| {
+                (0..m.ncols()).flat_map(|j| m.col_as_slice(j).to_vec()).map(f64::to_bits).collect::<Vec<_>>()
+            };
+            (bits(&l), bits(&li), bits(&inv), bits(&b))
+        };
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        assert!(run(Par::Seq) == pool.install(|| run(Par::rayon(0))), "faer differs between Par::Seq and rayon");
+    }
+
+    #[test]
+    fn chol_b_matches_chol_of_b_matrix_bit_for_bit() {
+        for (n, seed, sval) in [(50, 5, 0.4), (200, 6, 0.5)] {
+            let k = random_spd(n, seed);
+            let s: Vec<f64> = (0..n).map(|i| sval + 0.01 * (i % 5) as f64).collect();
+            let mut want = b_matrix(&k, &s, 0.0);
+            let jw = chol_in_place(&mut want, "b").unwrap();
+            let mut got = Mat::<f64>::from_fn(n, n, |_, _| f64::NAN);
+            let jg = chol_b_in_place(&mut got, &k, &s, "b").unwrap();
+            assert_eq!(jw.to_bits(), jg.to_bits());
+            for j in 0..n {
+                for i in 0..n {
+                    assert_eq!(want[(i, j)].to_bits(), got[(i, j)].to_bits(), "({i}, {j})");
+                }
+            }
+        }
+        // B = I − (1 + 1e-9)·xxᵀ/‖x‖² has one eigenvalue −1e-9: the first attempts
+        // fail and both retry with the same growing jitter (K need not be SPD here).
+        let n = 6;
+        let k = Mat::<f64>::from_fn(n, n, |i, j| -(1.0 + 1e-9) * ((i + 1) as f64 * (j + 1) as f64) / 91.0);
+        let s = vec![1.0; n];
+        let mut want = b_matrix(&k, &s, 0.0);
+        let jw = chol_in_place(&mut want, "b");
+        let mut got = Mat::<f64>::zeros(n, n);
+        let jg = chol_b_in_place(&mut got, &k, &s, "b");
+        match (jw, jg) {
+            (Ok(a), Ok(b)) => {
+                assert!(a > 0.0, "this B is indefinite and needs jitter");
+                assert_eq!(a.to_bits(), b.to_bits());
+                for j in 0..n {
+                    for i in 0..n {
+                        assert_eq!(want[(i, j)].to_bits(), got[(i, j)].to_bits());
+                    }
+                }
+            }
+            (a, b) => panic!("{a:?} vs {b:?}"),
+        }
+    }
+
+    #[test]
+    fn symmetrize_copies_lower_to_upper() {
+        let n = 130;
+        let mut a = Mat::<f64>::from_fn(n, n, |i, j| if i >= j { (i * n + j) as f64 } else { -1.0 });
+        symmetrize_from_lower(&mut a);
+        for j in 0..n {
+            for i in 0..n {
+                assert_eq!(a[(i, j)], (i.max(j) * n + i.min(j)) as f64);
             }
         }
     }
