@@ -14,6 +14,7 @@
 use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use faer::Mat;
 use gaitlab::gp::{fit_gpc, linalg, GpcConfig, Inputs, Kernel, KernelKind, Likelihood, Method};
 
 /// The bench table: x uniform in [−2, 2]^d from an LCG, y = sign of a
@@ -154,6 +155,14 @@ fn profile(x: &Inputs, y: &[f64]) {
     let mut l = b.clone();
     linalg::chol_in_place(&mut l, "profile").expect("spd");
     eprintln!("profile n={n}: inverse_from_chol {:.2} ms", ms(time(reps, || linalg::inverse_from_chol(&l))));
+    let mut li = Mat::<f64>::zeros(n, n);
+    faer::linalg::triangular_inverse::invert_lower_triangular(li.as_mut(), l.as_ref(), Par::Seq);
+    eprintln!(
+        "profile n={n}: faer invert_lower_triangular {:.2} ms, L⁻ᵀL⁻¹ by row-block updates {:.2} ms, inverse_from_chol_fast {:.2} ms",
+        ms(time(reps, || faer::linalg::triangular_inverse::invert_lower_triangular(li.as_mut(), l.as_ref(), linalg::par()))),
+        ms(time(reps, || linalg::inverse_from_chol_inverse(&li))),
+        ms(time(reps, || linalg::inverse_from_chol_fast(&l)))
+    );
     let v = vec![0.1; n];
     eprintln!("profile n={n}: mat_t_vec {:.3} ms", ms(time(reps, || linalg::mat_t_vec(k.as_ref(), &v))));
     // Laplace.

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ep::{ep_fit, ep_gradient, EpOptions};
 use super::kernel::{Inputs, Kernel};
-use super::laplace::{laplace_gradient, laplace_mode_in, laplace_predict_latent, NewtonOptions};
+use super::laplace::{laplace_gradient_and_sensitivity, laplace_mode_in, laplace_predict_latent, NewtonOptions};
 use super::likelihood::Likelihood;
 use super::linalg::{b_matrix, chol_in_place};
 use super::optimise::{minimize, OptOptions, StopReason};
@@ -95,7 +95,12 @@ pub struct GpcFit {
 #[derive(Clone)]
 enum Warm {
     None,
-    Laplace(Vec<f64>),
+    /// The mode's a at θ, and ∂a/∂θ_j there (empty without a gradient).
+    Laplace {
+        a: Vec<f64>,
+        theta: Vec<f64>,
+        da: Vec<Vec<f64>>,
+    },
     Ep(Vec<f64>, Vec<f64>),
 }
 
@@ -123,13 +128,36 @@ fn evaluate(
     let k = kernel.gram(x);
     match cfg.method {
         Method::Laplace => {
-            let wa = if let Warm::Laplace(a) = warm { Some(a.as_slice()) } else { None };
-            let p = laplace_mode_in(&k, y, cfg.likelihood, wa, cfg.newton, spare)?;
-            let grad = with_grad.then(|| laplace_gradient(kernel, x, &k, &p));
+            // Warm starts: the previous mode, and its first-order prediction at
+            // the new θ from the mode's sensitivities; Newton takes the better.
+            let mut cands: Vec<Vec<f64>> = Vec::new();
+            if let Warm::Laplace { a, theta, da } = warm {
+                if da.len() == theta.len() && theta.len() == kernel.theta.len() {
+                    let mut pred = a.clone();
+                    for (j, dj) in da.iter().enumerate() {
+                        let step = kernel.theta[j] - theta[j];
+                        for (p, d) in pred.iter_mut().zip(dj) {
+                            *p += d * step;
+                        }
+                    }
+                    if pred.iter().all(|v| v.is_finite()) {
+                        cands.push(pred);
+                    }
+                }
+                cands.push(a.clone());
+            }
+            let refs: Vec<&[f64]> = cands.iter().map(|c| c.as_slice()).collect();
+            let p = laplace_mode_in(&k, y, cfg.likelihood, &refs, cfg.newton, spare)?;
+            let (grad, da) = if with_grad {
+                let (g, da) = laplace_gradient_and_sensitivity(kernel, x, &k, &p);
+                (Some(g), da)
+            } else {
+                (None, Vec::new())
+            };
             Ok(Eval {
                 lml: p.lml,
                 grad,
-                warm: Warm::Laplace(p.a.clone()),
+                warm: Warm::Laplace { a: p.a.clone(), theta: kernel.theta.clone(), da },
                 beta: p.dlogp,
                 sqrt_w: p.sqrt_w,
                 l: p.l,

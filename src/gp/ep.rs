@@ -33,8 +33,8 @@ use faer::Mat;
 use super::kernel::{Inputs, Kernel};
 use super::laplace::posterior_variance_diag;
 use super::linalg::{
-    chol_b_in_place, dot, half_log_det, inverse_from_chol, inverse_from_chol_inverse, mat_t_vec, par, solve_lower,
-    solve_lower_t,
+    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast, inverse_from_chol_inverse, mat_t_vec, par,
+    solve_llt_vec,
 };
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
 use super::GpError;
@@ -121,8 +121,7 @@ fn marginals(
     let sigma_diag = posterior_variance_diag(k, &sw, &l, &binv_diag);
     // μ = Σν̃ = Kν̃ − K S½ B⁻¹ S½ K ν̃.
     let mut c: Vec<f64> = (0..n).map(|i| sw[i] * knu[i]).collect();
-    solve_lower(&l, &mut c);
-    solve_lower_t(&l, &mut c);
+    solve_llt_vec(&l, &mut c);
     let sc: Vec<f64> = (0..n).map(|i| sw[i] * c[i]).collect();
     let ksc = mat_t_vec(k.as_ref(), &sc);
     let mu = (0..n).map(|i| knu[i] - ksc[i]).collect();
@@ -252,8 +251,7 @@ pub fn ep_fit(
     let sqrt_tau: Vec<f64> = tau.iter().map(|t| t.max(0.0).sqrt()).collect();
     let knu = mat_t_vec(k.as_ref(), &nu);
     let mut c: Vec<f64> = (0..n).map(|i| sqrt_tau[i] * knu[i]).collect();
-    solve_lower(&m.l, &mut c);
-    solve_lower_t(&m.l, &mut c);
+    solve_llt_vec(&m.l, &mut c);
     let b: Vec<f64> = (0..n).map(|i| nu[i] - sqrt_tau[i] * c[i]).collect();
     Ok(EpPosterior {
         log_z: m.log_z,
@@ -275,7 +273,7 @@ pub fn ep_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &EpPosterior
     let n = x.n;
     let sw = &post.sqrt_tau;
     let mut r =
-        if post.l_inv.nrows() == n { inverse_from_chol_inverse(&post.l_inv) } else { inverse_from_chol(&post.l) };
+        if post.l_inv.nrows() == n { inverse_from_chol_inverse(&post.l_inv) } else { inverse_from_chol_fast(&post.l) };
     for j in 0..n {
         for i in 0..n {
             r[(i, j)] *= sw[i] * sw[j];

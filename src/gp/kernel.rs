@@ -271,6 +271,31 @@ impl Kernel {
                 // dimensions in the same order as a per-entry loop (same bits).
                 let mut r2c = vec![0.0; n];
                 sq_dist_col(&xt, n, d, k, 0, &mut r2c);
+                if let (false, false, Some(mc), Some(g)) = (ard, has_noise, mcol, gcol) {
+                    // se_iso with M and K given: the generic loop below with its
+                    // branches and index arithmetic resolved (same operations, in
+                    // the same order, so the same bits), a few times faster.
+                    let (mut t0, mut t1) = (0.0, 0.0);
+                    let (d0, d1) = out[p..].split_at_mut(nv);
+                    for i in 0..n {
+                        let r2 = r2c[i];
+                        let kse = if i != k { g[i] } else { sf2 * (-0.5 * r2).exp() };
+                        let dk0 = kse * r2;
+                        if i >= k {
+                            let w = if i == k { 1.0 } else { 2.0 } * mc[i];
+                            t0 += w * dk0;
+                            t1 += w * kse;
+                        }
+                        for (v, vec) in vecs.iter().enumerate() {
+                            let vi = vec[i];
+                            d0[v] += dk0 * vi;
+                            d1[v] += kse * vi;
+                        }
+                    }
+                    out[0] = t0;
+                    out[1] = t1;
+                    return out;
+                }
                 let mut dk = vec![0.0; p];
                 for i in 0..n {
                     let xi = &xs[i * d..(i + 1) * d];

@@ -2,7 +2,8 @@
 //! finding, Alg. 3.2 prediction, Alg. 5.1 marginal-likelihood gradient).
 //!
 //! Mode: Newton from f = K a₀ (a warm start from the previous hyperparameters,
-//! kept only if it beats f = 0, as the GPML toolbox does), with W = −∇∇ log p,
+//! kept only if it beats f = 0, as the GPML toolbox does; the best of several
+//! candidate starts by Ψ, see [`laplace_mode_in`]), with W = −∇∇ log p,
 //! B = I + W½KW½, L = chol(B), b = Wf + ∇ log p, a = b − W½Lᵀ\(L\(W½Kb)),
 //! f = Ka. The step on a is halved while Ψ = −½aᵀf + Σ log p(y_i|f_i)
 //! decreases (a simple line search in the spirit of GPML v4). Stop when Ψ
@@ -22,7 +23,9 @@ use faer::Mat;
 
 use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
-use super::linalg::{chol_b_in_place, dot, half_log_det, inverse_from_chol, mat_t_vec, solve_lower, solve_lower_t};
+use super::linalg::{
+    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast, mat_t_vec, par, solve_lower, solve_lower_t,
+};
 use super::GpError;
 
 /// Mode-finding controls.
@@ -72,16 +75,18 @@ pub fn laplace_mode(
     warm_a: Option<&[f64]>,
     opts: NewtonOptions,
 ) -> Result<LaplacePosterior, GpError> {
-    laplace_mode_in(k, y, lik, warm_a, opts, None)
+    laplace_mode_in(k, y, lik, warm_a.as_slice(), opts, None)
 }
 
-/// [`laplace_mode`] factoring B into `spare` when it is an n × n matrix
-/// (e.g. the factor of the previous evaluation), instead of a fresh one.
+/// [`laplace_mode`] starting from the best of a = 0 and the candidates `warm`
+/// (by Ψ, one matrix–vector product each), and factoring B into `spare`
+/// when it is an n × n matrix (e.g. the factor of the previous evaluation)
+/// instead of a fresh one.
 pub fn laplace_mode_in(
     k: &Mat<f64>,
     y: &[f64],
     lik: Likelihood,
-    warm_a: Option<&[f64]>,
+    warm: &[&[f64]],
     opts: NewtonOptions,
     spare: Option<Mat<f64>>,
 ) -> Result<LaplacePosterior, GpError> {
@@ -94,7 +99,7 @@ pub fn laplace_mode_in(
     let mut a = zero.clone();
     let mut f = zero.clone();
     let mut obj = psi(&a, &f, y, lik);
-    if let Some(w) = warm_a {
+    for w in warm.iter().filter(|w| w.len() == n) {
         let fw = mat_t_vec(k.as_ref(), w);
         let pw = psi(w, &fw, y, lik);
         if pw > obj {
@@ -164,10 +169,24 @@ pub fn laplace_mode_in(
 
 /// ∂ log q(y|X, θ)/∂θ at the mode (Alg. 5.1).
 pub fn laplace_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &LaplacePosterior) -> Vec<f64> {
+    laplace_gradient_and_sensitivity(kernel, x, k, post).0
+}
+
+/// [`laplace_gradient`] and, per hyperparameter j, ∂a/∂θ_j of the mode's
+/// a = ∇log p(f̂): Alg. 5.1's s3 is ∂f̂/∂θ_j = (I + KW)⁻¹ ∂K_j ∇log p (GPML
+/// eq. 5.24), so ∂a/∂θ_j = −W s3. With these, a + Σ_j ∂a/∂θ_j Δθ_j is a
+/// first-order prediction of the mode at nearby hyperparameters (the warm
+/// start of the next evaluation; f = K a is then second-order accurate).
+pub fn laplace_gradient_and_sensitivity(
+    kernel: &Kernel,
+    x: &Inputs,
+    k: &Mat<f64>,
+    post: &LaplacePosterior,
+) -> (Vec<f64>, Vec<Vec<f64>>) {
     let n = x.n;
     let sw = &post.sqrt_w;
     // R = W½ B⁻¹ W½ (B⁻¹'s diagonal first gives diag(K − CᵀC), see below).
-    let mut r = inverse_from_chol(&post.l);
+    let mut r = inverse_from_chol_fast(&post.l);
     let binv_diag: Vec<f64> = (0..n).map(|i| r[(i, i)]).collect();
     let post_var = posterior_variance_diag(k, sw, &post.l, &binv_diag);
     for j in 0..n {
@@ -184,9 +203,10 @@ pub fn laplace_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &Laplac
             let rb = mat_t_vec(r.as_ref(), b);
             let krb = mat_t_vec(k.as_ref(), &rb);
             let s3: Vec<f64> = (0..n).map(|i| b[i] - krb[i]).collect();
-            s1 + dot(&s2, &s3)
+            let da: Vec<f64> = (0..n).map(|i| -sw[i] * sw[i] * s3[i]).collect();
+            (s1 + dot(&s2, &s3), da)
         })
-        .collect()
+        .unzip()
 }
 
 /// diag(K − CᵀC) = diag((K⁻¹ + W)⁻¹), C = L\(W½K), without the n³ solve:
@@ -194,23 +214,30 @@ pub fn laplace_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &Laplac
 /// that loses precision (W_i = 0, or 1 − [B⁻¹]_ii below 1e-7, where the
 /// relative rounding error would exceed ~1e-9) the column
 /// C[:, i] = L\(W½K[:, i]) is solved exactly instead (O(n²) each, in parallel).
+/// The exact columns are solved together, 256 at a time, with faer's blocked
+/// triangular solve.
 pub(crate) fn posterior_variance_diag(k: &Mat<f64>, sqrt_w: &[f64], l: &Mat<f64>, binv_diag: &[f64]) -> Vec<f64> {
-    use rayon::prelude::*;
     let n = sqrt_w.len();
-    (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let w = sqrt_w[i] * sqrt_w[i];
-            let om = 1.0 - binv_diag[i];
-            if w > 0.0 && om > 1e-7 {
-                om / w
-            } else {
-                let mut c: Vec<f64> = (0..n).map(|r| sqrt_w[r] * k[(r, i)]).collect();
-                solve_lower(l, &mut c);
-                k[(i, i)] - dot(&c, &c)
-            }
-        })
-        .collect()
+    let mut out = vec![0.0; n];
+    let mut exact = Vec::new();
+    for i in 0..n {
+        let w = sqrt_w[i] * sqrt_w[i];
+        let om = 1.0 - binv_diag[i];
+        if w > 0.0 && om > 1e-7 {
+            out[i] = om / w;
+        } else {
+            exact.push(i);
+        }
+    }
+    for chunk in exact.chunks(256) {
+        let mut c = Mat::<f64>::from_fn(n, chunk.len(), |r, j| sqrt_w[r] * k[(r, chunk[j])]);
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(l.as_ref(), c.as_mut(), par());
+        for (j, &i) in chunk.iter().enumerate() {
+            let col = c.col_as_slice(j);
+            out[i] = k[(i, i)] - dot(col, col);
+        }
+    }
+    out
 }
 
 /// Latent predictive mean and variance at one point (Alg. 3.2):
@@ -248,6 +275,33 @@ mod tests {
             let q = laplace_mode(&k, &y, lik, Some(&p.a), NewtonOptions::default()).unwrap();
             assert!((q.lml - p.lml).abs() < 1e-9, "{} vs {}", q.lml, p.lml);
             assert!(q.newton_iterations <= 2);
+        }
+    }
+
+    #[test]
+    fn mode_sensitivity_predicts_the_mode_at_nearby_hyperparameters() {
+        let x = random_inputs(40, 3, 5);
+        let y = labels(&x);
+        let opts = NewtonOptions { tol: 1e-14, max_iter: 200 };
+        let mut ard = Kernel::new(KernelKind::SeArd, 3, 0.9, 3.0, 0.0);
+        ard.theta[2] += 0.4;
+        for lik in [Likelihood::Logit, Likelihood::Probit] {
+            for kern in [Kernel::new(KernelKind::SeIso, 3, 0.7, 4.0, 0.0), ard.clone()] {
+                let k = kern.gram(&x);
+                let p = laplace_mode(&k, &y, lik, None, opts).unwrap();
+                let (_, da) = laplace_gradient_and_sensitivity(&kern, &x, &k, &p);
+                let step: Vec<f64> =
+                    (0..kern.theta.len()).map(|j| 1e-3 * (1.0 + j as f64) * (-1f64).powi(j as i32)).collect();
+                let kern2 =
+                    Kernel { kind: kern.kind, theta: kern.theta.iter().zip(&step).map(|(t, s)| t + s).collect() };
+                let q = laplace_mode(&kern2.gram(&x), &y, lik, None, opts).unwrap();
+                let pred: Vec<f64> =
+                    (0..x.n).map(|i| p.a[i] + (0..step.len()).map(|j| da[j][i] * step[j]).sum::<f64>()).collect();
+                let err = |v: &[f64]| v.iter().zip(&q.a).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
+                // First order: the error of the prediction is O(|Δθ|²), far below the step's effect.
+                let (e0, e1) = (err(&p.a), err(&pred));
+                assert!(e1 < 1e-2 * e0, "{lik:?} {:?}: predicted {e1:e} vs unmoved {e0:e}", kern.kind);
+            }
         }
     }
 

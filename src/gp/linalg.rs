@@ -168,6 +168,18 @@ pub fn solve_lower_t(l: &Mat<f64>, b: &mut [f64]) {
     }
 }
 
+/// Solves (L Lᵀ) x = b in place with faer's blocked triangular solves, for
+/// the classification fits' hot loops ([`solve_lower`] and [`solve_lower_t`]
+/// stay as they are for prediction and regression).
+pub fn solve_llt_vec(l: &Mat<f64>, b: &mut [f64]) {
+    use faer::reborrow::ReborrowMut;
+    let n = l.nrows();
+    let p = par();
+    let mut m = faer::MatMut::from_column_major_slice_mut(b, n, 1);
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(l.as_ref(), m.rb_mut(), p);
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(l.as_ref().transpose(), m, p);
+}
+
 /// L \ B for a matrix right-hand side, in place (faer's blocked TRSM).
 pub fn solve_lower_mat(l: &Mat<f64>, b: &mut Mat<f64>) {
     faer::linalg::triangular_solve::solve_lower_triangular_in_place(l.as_ref(), b.as_mut(), par());
@@ -185,23 +197,44 @@ pub fn inverse_from_chol(l: &Mat<f64>) -> Mat<f64> {
     out
 }
 
-/// (L Lᵀ)⁻¹ = L⁻ᵀ L⁻¹ from an already computed L⁻¹ (lower triangular), as
-/// the second half of [`inverse_from_chol`]; full storage.
+/// (L Lᵀ)⁻¹ as [`inverse_from_chol`] (full storage), faster: faer's
+/// triangular inverse, then [`inverse_from_chol_inverse`].
+pub fn inverse_from_chol_fast(l: &Mat<f64>) -> Mat<f64> {
+    let n = l.nrows();
+    let mut l_inv = Mat::<f64>::zeros(n, n);
+    faer::linalg::triangular_inverse::invert_lower_triangular(l_inv.as_mut(), l.as_ref(), par());
+    inverse_from_chol_inverse(&l_inv)
+}
+
+/// (L Lᵀ)⁻¹ = L⁻ᵀ L⁻¹ from an already computed L⁻¹ (lower triangular, strict
+/// upper triangle zero, as faer's triangular inverse into a zeroed matrix leaves it);
+/// full storage. Summed over row blocks X_b of X = L⁻¹ as XᵀX = Σ_b X_bᵀX_b,
+/// each a symmetric rank-128 update of the leading block that X_b's nonzero
+/// columns span (the kernel of faer's own Cholesky update), which runs about
+/// twice as fast as faer's triangular × triangular product.
 pub fn inverse_from_chol_inverse(l_inv: &Mat<f64>) -> Mat<f64> {
     use faer::linalg::matmul::triangular::{matmul, BlockStructure};
+    const NB: usize = 128;
     let n = l_inv.nrows();
+    let p = par();
     let mut out = Mat::<f64>::zeros(n, n);
-    matmul(
-        out.as_mut(),
-        BlockStructure::TriangularLower,
-        faer::Accum::Replace,
-        l_inv.as_ref().transpose(),
-        BlockStructure::TriangularUpper,
-        l_inv.as_ref(),
-        BlockStructure::TriangularLower,
-        1.0,
-        par(),
-    );
+    let mut r0 = 0;
+    while r0 < n {
+        let r1 = (r0 + NB).min(n);
+        let xb = l_inv.as_ref().submatrix(r0, 0, r1 - r0, r1);
+        matmul(
+            out.as_mut().submatrix_mut(0, 0, r1, r1),
+            BlockStructure::TriangularLower,
+            faer::Accum::Add,
+            xb.transpose(),
+            BlockStructure::Rectangular,
+            xb,
+            BlockStructure::Rectangular,
+            1.0,
+            p,
+        );
+        r0 = r1;
+    }
     symmetrize_from_lower(&mut out);
     out
 }
@@ -373,6 +406,42 @@ pub(crate) mod tests {
                 }
             }
             (a, b) => panic!("{a:?} vs {b:?}"),
+        }
+    }
+
+    #[test]
+    fn llt_solve_matches_the_scalar_solves() {
+        for (n, seed) in [(1, 1), (7, 2), (300, 3)] {
+            let a = random_spd(n, seed);
+            let mut l = a.clone();
+            chol_in_place(&mut l, "t").unwrap();
+            let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.3).sin()).collect();
+            let mut x1 = b.clone();
+            solve_lower(&l, &mut x1);
+            solve_lower_t(&l, &mut x1);
+            let mut x2 = b.clone();
+            solve_llt_vec(&l, &mut x2);
+            let scale = x1.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for i in 0..n {
+                assert!((x1[i] - x2[i]).abs() <= 1e-10 * scale, "n={n} i={i}: {} vs {}", x1[i], x2[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn fast_inverse_matches_faer_inverse() {
+        for (n, seed) in [(1, 1), (3, 2), (128, 3), (129, 4), (333, 6)] {
+            let a = random_spd(n, seed);
+            let mut l = a.clone();
+            chol_in_place(&mut l, "t").unwrap();
+            let (r1, r2) = (inverse_from_chol(&l), inverse_from_chol_fast(&l));
+            let scale = (0..n).map(|i| r1[(i, i)].abs()).fold(0.0, f64::max);
+            for j in 0..n {
+                for i in 0..n {
+                    assert!((r1[(i, j)] - r2[(i, j)]).abs() < 1e-11 * scale, "n={n} ({i}, {j})");
+                    assert_eq!(r2[(i, j)], r2[(j, i)]);
+                }
+            }
         }
     }
 
