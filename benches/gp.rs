@@ -181,6 +181,21 @@ fn profile(x: &Inputs, y: &[f64]) {
         warm.newton_iterations,
         warm.lml
     );
+    // The same warm solve with preconditioned conjugate-gradient Newton steps
+    // (the neighbouring θ's factor as the first preconditioner).
+    let inexact = laplace::NewtonOptions { inexact_min_n: 1, ..opts };
+    let wi = laplace::laplace_mode_in(&k, y, lik, &[&warm_from.a], inexact, Some(warm_from.l.clone())).expect("mode");
+    let t_wi = time(reps, || {
+        laplace::laplace_mode_in(&k, y, lik, &[&warm_from.a], inexact, Some(warm_from.l.clone())).expect("mode")
+    });
+    eprintln!(
+        "profile n={n}: laplace_mode warm, CG steps: {:.2} ms ({} Newton, {} factorisations; exact: {}), lml {:.9}",
+        ms(t_wi),
+        wi.newton_iterations,
+        wi.factorisations,
+        warm.factorisations,
+        wi.lml
+    );
     let r = linalg::inverse_from_chol(&cold.l);
     eprintln!(
         "profile n={n}: laplace_gradient {:.2} ms (of it contract {:.2} ms)",
