@@ -4,8 +4,10 @@
 //! The objective is the approximate log marginal likelihood (Laplace: GPML
 //! eq. 3.32 with gradient Alg. 5.1; EP: eq. 3.65 with Alg. 5.2), maximised
 //! over log-hyperparameters by [`super::optimise::minimize`]. Between
-//! evaluations the Newton mode (a) or the EP sites (τ̃, ν̃) are carried over
-//! as warm starts; each restart begins cold.
+//! evaluations the Newton mode (a, together with its first-order prediction
+//! at the new θ from ∂a/∂θ, and the previous factor of B as buffer and, for
+//! large n, preconditioner) or the EP sites (τ̃, ν̃) are carried over as warm
+//! starts; each restart begins cold.
 //!
 //! A [`GpcModel`] stores what prediction needs — kernel, standardisation,
 //! standardised training inputs, the predictive weights β (Laplace ∇log p at
