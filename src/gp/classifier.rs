@@ -4,8 +4,10 @@
 //! The objective is the approximate log marginal likelihood (Laplace: GPML
 //! eq. 3.32 with gradient Alg. 5.1; EP: eq. 3.65 with Alg. 5.2), maximised
 //! over log-hyperparameters by [`super::optimise::minimize`]. Between
-//! evaluations the Newton mode (a) or the EP sites (τ̃, ν̃) are carried over
-//! as warm starts; each restart begins cold.
+//! evaluations the Newton mode (a, together with its first-order prediction
+//! at the new θ from ∂a/∂θ, and the previous factor of B as buffer and, for
+//! large n, preconditioner) or the EP sites (τ̃, ν̃) are carried over as warm
+//! starts; each restart begins cold.
 //!
 //! A [`GpcModel`] stores what prediction needs — kernel, standardisation,
 //! standardised training inputs, the predictive weights β (Laplace ∇log p at
@@ -21,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ep::{ep_fit, ep_gradient, EpOptions};
 use super::kernel::{Inputs, Kernel};
-use super::laplace::{laplace_gradient, laplace_mode, laplace_predict_latent, NewtonOptions};
+use super::laplace::{laplace_gradient_and_sensitivity, laplace_mode_in, laplace_predict_latent, NewtonOptions};
 use super::likelihood::Likelihood;
 use super::linalg::{b_matrix, chol_in_place};
 use super::optimise::{minimize, OptOptions, StopReason};
@@ -95,7 +97,12 @@ pub struct GpcFit {
 #[derive(Clone)]
 enum Warm {
     None,
-    Laplace(Vec<f64>),
+    /// The mode's a at θ, and ∂a/∂θ_j there (empty without a gradient).
+    Laplace {
+        a: Vec<f64>,
+        theta: Vec<f64>,
+        da: Vec<Vec<f64>>,
+    },
     Ep(Vec<f64>, Vec<f64>),
 }
 
@@ -118,17 +125,41 @@ fn evaluate(
     kernel: &Kernel,
     warm: &Warm,
     with_grad: bool,
+    spare: Option<Mat<f64>>,
 ) -> Result<Eval, GpError> {
     let k = kernel.gram(x);
     match cfg.method {
         Method::Laplace => {
-            let wa = if let Warm::Laplace(a) = warm { Some(a.as_slice()) } else { None };
-            let p = laplace_mode(&k, y, cfg.likelihood, wa, cfg.newton)?;
-            let grad = with_grad.then(|| laplace_gradient(kernel, x, &k, &p));
+            // Warm starts: the previous mode, and its first-order prediction at
+            // the new θ from the mode's sensitivities; Newton takes the better.
+            let mut cands: Vec<Vec<f64>> = Vec::new();
+            if let Warm::Laplace { a, theta, da } = warm {
+                if da.len() == theta.len() && theta.len() == kernel.theta.len() {
+                    let mut pred = a.clone();
+                    for (j, dj) in da.iter().enumerate() {
+                        let step = kernel.theta[j] - theta[j];
+                        for (p, d) in pred.iter_mut().zip(dj) {
+                            *p += d * step;
+                        }
+                    }
+                    if pred.iter().all(|v| v.is_finite()) {
+                        cands.push(pred);
+                    }
+                }
+                cands.push(a.clone());
+            }
+            let refs: Vec<&[f64]> = cands.iter().map(|c| c.as_slice()).collect();
+            let p = laplace_mode_in(&k, y, cfg.likelihood, &refs, cfg.newton, spare)?;
+            let (grad, da) = if with_grad {
+                let (g, da) = laplace_gradient_and_sensitivity(kernel, x, &k, &p);
+                (Some(g), da)
+            } else {
+                (None, Vec::new())
+            };
             Ok(Eval {
                 lml: p.lml,
                 grad,
-                warm: Warm::Laplace(p.a.clone()),
+                warm: Warm::Laplace { a: p.a.clone(), theta: kernel.theta.clone(), da },
                 beta: p.dlogp,
                 sqrt_w: p.sqrt_w,
                 l: p.l,
@@ -143,7 +174,7 @@ fn evaluate(
             }
             let ws = if let Warm::Ep(t, n) = warm { Some((t.as_slice(), n.as_slice())) } else { None };
             let p = ep_fit(&k, y, ws, cfg.ep)?;
-            let grad = with_grad.then(|| ep_gradient(kernel, x, &p));
+            let grad = with_grad.then(|| ep_gradient(kernel, x, &k, &p));
             Ok(Eval {
                 lml: p.log_z,
                 grad,
@@ -194,13 +225,16 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         for (r, start) in restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed).into_iter().enumerate() {
             let warm = RefCell::new(Warm::None);
             let inner_cell = RefCell::new(0usize);
+            // The previous evaluation's n × n factor, refilled by the next one.
+            let spare = RefCell::new(None);
             let obj = |theta: &[f64]| -> (f64, Vec<f64>) {
                 let k = Kernel { kind: cfg.kernel.kind, theta: theta.to_vec() };
                 let w = warm.borrow().clone();
-                match evaluate(&search_cfg, x, y, &k, &w, true) {
+                match evaluate(&search_cfg, x, y, &k, &w, true, spare.take()) {
                     Ok(e) => {
                         *inner_cell.borrow_mut() += e.inner;
                         *warm.borrow_mut() = e.warm;
+                        *spare.borrow_mut() = Some(e.l);
                         (-e.lml, e.grad.unwrap_or_default().iter().map(|g| -g).collect())
                     }
                     Err(_) => (f64::INFINITY, vec![f64::NAN; theta.len()]),
@@ -218,7 +252,7 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
             best.ok_or_else(|| GpError::NonFinite { what: "approximate marginal likelihood at every start".into() })?;
         (Kernel { kind: cfg.kernel.kind, theta }, FitReport { evaluations, iterations, stop, best_start }, warm)
     };
-    let e = evaluate(cfg, x, y, &kernel, &warm, false)?;
+    let e = evaluate(cfg, x, y, &kernel, &warm, false, None)?;
     inner += e.inner;
     Ok(GpcFit {
         kernel,

@@ -33,8 +33,8 @@ use faer::Mat;
 use super::kernel::{Inputs, Kernel};
 use super::laplace::posterior_variance_diag;
 use super::linalg::{
-    chol_in_place, dot, half_log_det, inverse_from_chol, inverse_from_chol_inverse, mat_t_vec, par, solve_lower,
-    solve_lower_t,
+    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast, inverse_from_chol_inverse, mat_t_vec, par,
+    solve_llt_vec,
 };
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
 use super::GpError;
@@ -108,8 +108,7 @@ fn marginals(
         Some((a, b)) if a.nrows() == n && b.nrows() == n => (a, b),
         _ => (Mat::<f64>::zeros(n, n), Mat::<f64>::zeros(n, n)),
     };
-    super::linalg::fill_b_matrix(&mut l, k, &sw, 0.0);
-    let jitter = chol_in_place(&mut l, "ep B = I + S½KS½")?;
+    let jitter = chol_b_in_place(&mut l, k, &sw, "ep B = I + S½KS½")?;
     // diag Σ from diag(B⁻¹) = squared column norms of L⁻¹ (one triangular
     // inverse, n³/3), with exact column solves where that is imprecise.
     faer::linalg::triangular_inverse::invert_lower_triangular(l_inv.as_mut(), l.as_ref(), par());
@@ -122,8 +121,7 @@ fn marginals(
     let sigma_diag = posterior_variance_diag(k, &sw, &l, &binv_diag);
     // μ = Σν̃ = Kν̃ − K S½ B⁻¹ S½ K ν̃.
     let mut c: Vec<f64> = (0..n).map(|i| sw[i] * knu[i]).collect();
-    solve_lower(&l, &mut c);
-    solve_lower_t(&l, &mut c);
+    solve_llt_vec(&l, &mut c);
     let sc: Vec<f64> = (0..n).map(|i| sw[i] * c[i]).collect();
     let ksc = mat_t_vec(k.as_ref(), &sc);
     let mu = (0..n).map(|i| knu[i] - ksc[i]).collect();
@@ -253,8 +251,7 @@ pub fn ep_fit(
     let sqrt_tau: Vec<f64> = tau.iter().map(|t| t.max(0.0).sqrt()).collect();
     let knu = mat_t_vec(k.as_ref(), &nu);
     let mut c: Vec<f64> = (0..n).map(|i| sqrt_tau[i] * knu[i]).collect();
-    solve_lower(&m.l, &mut c);
-    solve_lower_t(&m.l, &mut c);
+    solve_llt_vec(&m.l, &mut c);
     let b: Vec<f64> = (0..n).map(|i| nu[i] - sqrt_tau[i] * c[i]).collect();
     Ok(EpPosterior {
         log_z: m.log_z,
@@ -270,18 +267,19 @@ pub fn ep_fit(
     })
 }
 
-/// ∂ log Z_EP/∂θ (Alg. 5.2) at converged sites.
-pub fn ep_gradient(kernel: &Kernel, x: &Inputs, post: &EpPosterior) -> Vec<f64> {
+/// ∂ log Z_EP/∂θ (Alg. 5.2) at converged sites; `k` is the Gram matrix the
+/// sites were fitted with.
+pub fn ep_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &EpPosterior) -> Vec<f64> {
     let n = x.n;
     let sw = &post.sqrt_tau;
     let mut r =
-        if post.l_inv.nrows() == n { inverse_from_chol_inverse(&post.l_inv) } else { inverse_from_chol(&post.l) };
+        if post.l_inv.nrows() == n { inverse_from_chol_inverse(&post.l_inv) } else { inverse_from_chol_fast(&post.l) };
     for j in 0..n {
         for i in 0..n {
             r[(i, j)] *= sw[i] * sw[j];
         }
     }
-    let con = kernel.contract(x, Some(r.as_ref()), &[&post.b]);
+    let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.b]);
     (0..kernel.theta.len()).map(|j| 0.5 * dot(&post.b, &con.products[j][0]) - 0.5 * con.trace[j]).collect()
 }
 
@@ -326,7 +324,7 @@ mod tests {
             let k = kern.gram(&x);
             let p = ep_fit(&k, &y, None, opts).unwrap();
             assert!(p.converged, "{} sweeps", p.sweeps);
-            let g = ep_gradient(&kern, &x, &p);
+            let g = ep_gradient(&kern, &x, &k, &p);
             for j in 0..kern.theta.len() {
                 let h = 1e-5;
                 let mut tp = kern.theta.clone();
