@@ -7,7 +7,6 @@
 //! tests run `source` → `split` → `gpc_train` through the real binary.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Arc;
 
 use arrow_array::types::Int8Type;
@@ -206,15 +205,15 @@ fn unusable_columns_are_named_with_their_type() {
 
 // ---- through the binary ----------------------------------------------------
 
-fn pipeline(dir: &Path, toml: &str) -> std::process::Output {
-    std::fs::create_dir_all(dir.join("pipelines")).unwrap();
-    std::fs::write(dir.join("pipelines/p.toml"), toml).unwrap();
-    Command::new(env!("CARGO_BIN_EXE_pipeline"))
-        .current_dir(dir)
-        .args(["run", "all", "-p", "pipelines/p.toml"])
-        .env("CI", "1")
-        .output()
-        .unwrap()
+mod common;
+use common::Ws;
+
+/// `run all` of a workspace with `toml` as its pipeline, after `prepare` put its own table in place.
+fn pipeline(toml: &str, prepare: impl FnOnce(&Path)) -> (Ws, std::process::Output) {
+    let ws = Ws::new(toml);
+    prepare(ws.dir.path());
+    let out = ws.run(&["run", "all", "-p", "pipelines/p.toml"]);
+    (ws, out)
 }
 
 fn metrics(dir: &Path, stage: &str) -> serde_json::Value {
@@ -277,9 +276,8 @@ params = { targets = ["f_i16"], features = ["f_f32", "f_u8"] }
 
 #[test]
 fn pipeline_trains_on_small_integer_labels_and_features() {
-    let dir = tempfile::tempdir().unwrap();
-    own_table(&dir.path().join("external/t.parquet"), None);
-    let out = pipeline(dir.path(), OWN);
+    let (dir, out) = pipeline(OWN, |d| own_table(&d.join("external/t.parquet"), None));
+    let dir = &dir.dir;
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     // the split keeps every row and column; small integers come back as int64, float32 as float64
     let train = data::read_table(&dir.path().join("datasets/split/train.parquet")).unwrap();
@@ -311,19 +309,14 @@ fn pipeline_trains_on_small_integer_labels_and_features() {
 #[test]
 fn pipeline_names_file_column_row_and_type() {
     // a null in the int8 label: the split stops at it, naming file, column and row
-    let dir = tempfile::tempdir().unwrap();
-    let t = dir.path().join("external/t.parquet");
-    own_table(&t, Some(3));
-    let out = pipeline(dir.path(), OWN);
+    let (_ws, out) = pipeline(OWN, |d| own_table(&d.join("external/t.parquet"), Some(3)));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("t.parquet: column `label_i8`, row 3: missing value (null)"), "{err}");
 
     // a string label: file, column and its type
-    let dir = tempfile::tempdir().unwrap();
-    own_table(&dir.path().join("external/t.parquet"), None);
     let p = OWN.replace("label = \"label_u16\"", "label = \"name\"");
-    let out = pipeline(dir.path(), &p);
+    let (_ws, out) = pipeline(&p, |d| own_table(&d.join("external/t.parquet"), None));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("t.parquet: column `name` is str, expected a numeric column"), "{err}");
