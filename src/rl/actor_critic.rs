@@ -14,6 +14,7 @@
 //!    Polyak–Ruppert average of the weights over the last episodes.
 
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -153,46 +154,117 @@ pub fn td0_update(v: &mut [f64], b: &[f64], r: f64, b_next: Option<&[f64]>, gamm
     delta
 }
 
-/// Trains on `env`; episodes start from rows of `starts` (policy-state order)
-/// drawn uniformly. Calls `tick` once per episode.
+/// What the actor-critic learns on: a learned model (from data start
+/// states) or the simulator itself (model-free).
+pub trait TrainEnv {
+    fn task(&self) -> Task;
+    /// State components the policy sees, in order.
+    fn state_names(&self) -> Vec<String>;
+    /// Actions are clamped to this range.
+    fn u_range(&self) -> (f64, f64);
+    /// Starts episode `episode`, returns x(0).
+    fn reset(&mut self, episode: usize, rng: &mut ChaCha8Rng) -> Vec<f64>;
+    /// One transition from x(k): (x(k+1), r(k+1), done).
+    fn step(&mut self, x: &[f64], u: f64, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64, bool);
+}
+
+/// A model environment with episodes starting from rows of `starts` (policy-state order), drawn uniformly.
+pub struct ModelStarts<'a, 'm> {
+    pub env: &'a ModelEnv<'m>,
+    pub starts: &'a [Vec<f64>],
+}
+
+impl TrainEnv for ModelStarts<'_, '_> {
+    fn task(&self) -> Task {
+        self.env.task
+    }
+    fn state_names(&self) -> Vec<String> {
+        self.env.state_names.clone()
+    }
+    fn u_range(&self) -> (f64, f64) {
+        self.env.u_range
+    }
+    fn reset(&mut self, _: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        self.starts[rng.random_range(0..self.starts.len())].clone()
+    }
+    fn step(&mut self, x: &[f64], u: f64, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64, bool) {
+        self.env.step(x, u, rng)
+    }
+}
+
+/// The NGnet box of a set of start states: per dimension (min, max).
+pub fn state_box(starts: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
+    let dims = starts.first().map_or(0, |s| s.len());
+    (0..dims)
+        .map(|d| starts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), s| (l.min(s[d]), h.max(s[d]))))
+        .unzip()
+}
+
+/// Trains on `env` with the NGnet `net`. With `init` (a previous policy of
+/// the same task and state columns) actor and critic start from its
+/// weights, carried onto `net` by least squares ([`NgNet::fit`]; exact when
+/// the nets are equal), so learning continues where it stopped. Stops after
+/// `p.episodes` episodes or, with `max_transitions`, once that many
+/// transitions were made (the episode in progress is cut there). Calls
+/// `tick` once per episode.
 pub fn train(
-    env: &ModelEnv,
-    starts: &[Vec<f64>],
+    env: &mut dyn TrainEnv,
+    net: NgNet,
+    init: Option<&PolicyFile>,
     p: &AcParams,
+    max_transitions: Option<u64>,
     mut tick: impl FnMut(usize),
 ) -> Result<(PolicyFile, Vec<EpisodeStat>), RlError> {
-    if starts.is_empty() {
-        return Err(RlError::Starts("no start states".into()));
+    let names = env.state_names();
+    if net.dims() != names.len() {
+        return Err(RlError::Starts(format!("ngnet has {} dimensions, the state {}", net.dims(), names.len())));
     }
-    let dims = env.state_names.len();
-    if let Some(bad) = starts.iter().position(|s| s.len() != dims) {
-        return Err(RlError::Starts(format!("row {bad} has {} components, expected {dims}", starts[bad].len())));
-    }
-    let (lo, hi): (Vec<f64>, Vec<f64>) = (0..dims)
-        .map(|d| starts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), s| (l.min(s[d]), h.max(s[d]))))
-        .unzip();
-    let net = NgNet::new(lo, hi, p.grid);
     let n = net.len();
-    let mut v = vec![0.0; n];
-    let mut pol = GaussianPolicy::new(n, p.sigma_max);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(p.seed);
-    let (mu_lo, mu_hi) = (env.u_range.0 - p.sigma_max, env.u_range.1 + p.sigma_max);
+    let (mut v, mut pol) = match init {
+        None => (vec![0.0; n], GaussianPolicy::new(n, p.sigma_max)),
+        Some(prev) => {
+            if prev.task != env.task() || prev.state_names != names {
+                return Err(RlError::Policy(format!(
+                    "warm start: the previous policy is for {} ({}), this learner for {} ({})",
+                    prev.task.name(),
+                    prev.state_names.join(", "),
+                    env.task().name(),
+                    names.join(", ")
+                )));
+            }
+            let carry = |w: &[f64]| if prev.net == net { w.to_vec() } else { net.fit(|x| prev.net.eval(w, x)) };
+            let pol = GaussianPolicy {
+                w_mu: carry(&prev.policy.w_mu),
+                w_sigma: carry(&prev.policy.w_sigma),
+                sigma_max: p.sigma_max,
+            };
+            (carry(&prev.critic), pol)
+        }
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
+    let u_range = env.u_range();
+    let (mu_lo, mu_hi) = (u_range.0 - p.sigma_max, u_range.1 + p.sigma_max);
     let mut curve = Vec::with_capacity(p.episodes);
     let avg_from = p.episodes - ((p.average_last.clamp(0.0, 1.0) * p.episodes as f64).round() as usize).min(p.episodes);
     let (mut avg_mu, mut avg_sigma, mut n_avg) = (vec![0.0; n], vec![0.0; n], 0usize);
+    let mut transitions = 0u64;
     for ep in 0..p.episodes {
-        let mut x = starts[rng.random_range(0..starts.len())].clone();
+        if max_transitions.is_some_and(|m| transitions >= m) {
+            break;
+        }
+        let mut x = env.reset(ep, &mut rng);
         let mut e_mu = vec![0.0; n];
         let mut e_sigma = vec![0.0; n];
         let (mut ret, mut disc, mut g, mut td_sum) = (0.0, 0.0, 1.0, 0.0);
         let mut k = 0;
         let mut terminated = false;
-        while k < p.sections {
+        while k < p.sections && !max_transitions.is_some_and(|m| transitions >= m) {
             let b = net.basis(&x);
             let (mu, sigma) = (pol.mean(&b), pol.sigma(&b));
             let eps: f64 = StandardNormal.sample(&mut rng);
             let u = mu + sigma * eps;
             let (x_next, r, done) = env.step(&x, u, &mut rng);
+            transitions += 1;
             let b_next = if done { None } else { Some(net.basis(&x_next)) };
             let (g_mu, g_sigma) = pol.score(&b, u);
             for i in 0..n {
@@ -240,15 +312,8 @@ pub fn train(
         pol.w_mu = avg_mu;
         pol.w_sigma = avg_sigma;
     }
-    let file = PolicyFile {
-        task: env.task,
-        state_names: env.state_names.clone(),
-        net,
-        policy: pol,
-        critic: v,
-        u_range: env.u_range,
-        params: p.clone(),
-    };
+    let file =
+        PolicyFile { task: env.task(), state_names: names, net, policy: pol, critic: v, u_range, params: p.clone() };
     Ok((file, curve))
 }
 

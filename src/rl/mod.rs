@@ -7,6 +7,8 @@
 //! predictive distribution (eqs. 12–13) so the policy sees model uncertainty.
 
 pub mod actor_critic;
+pub mod controller;
+pub mod disturbance;
 pub mod model;
 pub mod ngnet;
 pub mod policy;

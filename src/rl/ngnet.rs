@@ -107,6 +107,71 @@ impl NgNet {
     pub fn eval(&self, w: &[f64], x: &[f64]) -> f64 {
         dot(w, &self.basis(x))
     }
+
+    /// The weights whose network best reproduces `f` on this box: least
+    /// squares over a grid of 2·per_dim + 1 points per dimension (the
+    /// centres and the midpoints between them, plus half a spacing outside),
+    /// with a tiny ridge for the near-collinear Gaussian basis. Used to carry
+    /// a policy onto the next iteration's grid (warm start).
+    pub fn fit(&self, f: impl Fn(&[f64]) -> f64) -> Vec<f64> {
+        let n = self.len();
+        let m = 2 * self.per_dim + 1;
+        let dims = self.dims();
+        let mut ata = vec![0.0; n * n];
+        let mut aty = vec![0.0; n];
+        for idx in 0..m.pow(dims as u32) {
+            let mut rest = idx;
+            let mut x = vec![0.0; dims];
+            for d in (0..dims).rev() {
+                let j = (rest % m) as f64;
+                rest /= m;
+                let h = if self.per_dim > 1 { self.spacing(d) / 2.0 } else { (self.hi[d] - self.lo[d]) / 2.0 };
+                x[d] = self.lo[d] - h + j * (self.hi[d] - self.lo[d] + 2.0 * h) / (m - 1) as f64;
+            }
+            let b = self.basis(&x);
+            let y = f(&x);
+            for i in 0..n {
+                aty[i] += b[i] * y;
+                for j in 0..=i {
+                    ata[i * n + j] += b[i] * b[j];
+                }
+            }
+        }
+        let trace: f64 = (0..n).map(|i| ata[i * n + i]).sum();
+        for i in 0..n {
+            ata[i * n + i] += 1e-9 * trace / n as f64;
+        }
+        solve_spd(&mut ata, &mut aty, n);
+        aty
+    }
+}
+
+/// Solves A x = b in place for a symmetric positive definite A given by its
+/// lower triangle (row-major n × n): Cholesky, then two triangular solves.
+fn solve_spd(a: &mut [f64], b: &mut [f64], n: usize) {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        let d = d.max(1e-300).sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    for i in 0..n {
+        let s: f64 = (0..i).map(|k| a[i * n + k] * b[k]).sum();
+        b[i] = (b[i] - s) / a[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let s: f64 = (i + 1..n).map(|k| a[k * n + i] * b[k]).sum();
+        b[i] = (b[i] - s) / a[i * n + i];
+    }
 }
 
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -117,6 +182,29 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn fit_reproduces_a_network_on_a_shifted_grid() {
+        // A smooth target from one net, carried onto a wider, shifted net.
+        let old = NgNet::new(vec![-0.1, -0.5], vec![0.0, 0.5], 5);
+        let w: Vec<f64> = (0..old.len()).map(|i| -0.05 + 0.01 * (i as f64).sin()).collect();
+        let new = NgNet::new(vec![-0.12, -0.6], vec![0.01, 0.45], 5);
+        let w2 = new.fit(|x| old.eval(&w, x));
+        let mut worst: f64 = 0.0;
+        for i in 0..=20 {
+            for j in 0..=20 {
+                let x = [-0.1 + 0.1 * i as f64 / 20.0, -0.5 + j as f64 / 20.0];
+                worst = worst.max((new.eval(&w2, &x) - old.eval(&w, &x)).abs());
+            }
+        }
+        let spread = w.iter().cloned().fold(f64::MIN, f64::max) - w.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(worst < 0.1 * spread, "worst error {worst} vs weight spread {spread}");
+        // the same net: the fit returns (nearly) the weights themselves
+        let same = old.fit(|x| old.eval(&w, x));
+        for (a, b) in same.iter().zip(&w) {
+            assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+        }
+    }
 
     #[test]
     fn partition_of_unity_inside_and_far_outside() {

@@ -96,12 +96,14 @@ impl Task {
     }
 
     /// Safe exploration range for uniform random actions (spec (M)): stepping
-    /// [−0.15, 0] (no falls or missed sways in 3 × 200 sections), walking the
-    /// whole action range.
+    /// [−0.15, 0] (no falls or missed sways in 3 × 200 sections), walking
+    /// [0, 0.20] (a constant 0.20 walks undisturbed, 0.22 falls; uniform
+    /// draws over the whole range [0, 0.28] fell within a few sections).
+    /// Beyond it the GP learner explores only through its policy's noise.
     pub fn explore_range(&self) -> (f64, f64) {
         match self {
             Task::Stepping => (-0.15, 0.0),
-            Task::Walking => self.u_range(),
+            Task::Walking => (0.0, 0.20),
         }
     }
 
@@ -133,11 +135,13 @@ impl Task {
         }
     }
 
-    /// A simulator started with the seed's perturbation, at its first section.
-    pub fn sim(&self, seed: u64) -> Box<dyn SimEnv> {
+    /// The NGnet box of a learner without data (model-free on the
+    /// simulator), per state column: the range the states of the nominal
+    /// pattern and of constant actions visit under the default disturbances.
+    pub fn default_state_box(&self) -> (Vec<f64>, Vec<f64>) {
         match self {
-            Task::Stepping => Box::new(SteppingSim::new(SteppingConfig::default(), seed)),
-            Task::Walking => Box::new(WalkingSim::new(WalkingConfig::default(), seed)),
+            Task::Stepping => (vec![(-8.0f64).to_radians(), -0.6], vec![(-4.0f64).to_radians(), 0.6]),
+            Task::Walking => (vec![-0.1, 0.3, -0.1], vec![0.3, 1.5, 0.3]),
         }
     }
 }
@@ -145,7 +149,10 @@ impl Task {
 /// One simulator transition, task-agnostic.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimStep {
+    /// The next state as measured (noisy under a disturbance; see [`super::disturbance::Episode`]).
     pub next: Vec<f64>,
+    /// The true next state.
+    pub true_next: Vec<f64>,
     pub reward: f64,
     pub fell: bool,
     /// Stepping only: no section within a cycle.
@@ -162,6 +169,8 @@ pub trait SimEnv: Send {
     fn state(&self) -> Vec<f64>;
     fn step(&mut self, u: f64) -> SimStep;
     fn done(&self) -> bool;
+    /// Adds `dv` (m/s) to every body's horizontal velocity.
+    fn push(&mut self, dv: f64);
 }
 
 impl SimEnv for SteppingSim {
@@ -172,6 +181,7 @@ impl SimEnv for SteppingSim {
         let s = SteppingSim::step(self, u);
         SimStep {
             next: s.next.to_vec(),
+            true_next: s.next.to_vec(),
             reward: s.reward,
             fell: s.fell,
             missed: s.missed,
@@ -183,6 +193,9 @@ impl SimEnv for SteppingSim {
     fn done(&self) -> bool {
         self.is_done()
     }
+    fn push(&mut self, dv: f64) {
+        SteppingSim::push(self, dv)
+    }
 }
 
 impl SimEnv for WalkingSim {
@@ -193,6 +206,7 @@ impl SimEnv for WalkingSim {
         let s = WalkingSim::step(self, u);
         SimStep {
             next: s.next.to_vec(),
+            true_next: s.next.to_vec(),
             reward: s.reward,
             fell: s.fell,
             missed: false,
@@ -203,6 +217,9 @@ impl SimEnv for WalkingSim {
     }
     fn done(&self) -> bool {
         self.is_done()
+    }
+    fn push(&mut self, dv: f64) {
+        WalkingSim::push(self, dv)
     }
 }
 

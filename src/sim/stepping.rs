@@ -64,6 +64,10 @@ pub struct SteppingConfig {
     pub missed_penalty: f64,
     /// Reward for a fall (ends the episode).
     pub fall_reward: f64,
+    /// Trunk mass (kg); a disturbance parameter (model variation).
+    pub trunk_mass_kg: f64,
+    /// Friction coefficient of ground and feet; a disturbance parameter.
+    pub friction: f64,
 }
 
 impl Default for SteppingConfig {
@@ -79,6 +83,8 @@ impl Default for SteppingConfig {
             start_velocity_m_s: 0.03,
             missed_penalty: -1.0,
             fall_reward: -100.0,
+            trunk_mass_kg: 3.0,
+            friction: 1.0,
         }
     }
 }
@@ -116,13 +122,13 @@ pub(crate) const DT: f64 = 1e-3;
 pub(crate) const FALL_HEIGHT: f64 = 0.2;
 
 /// Ground plus robot-collision groups shared by the two simulators.
-pub(crate) fn new_world() -> PhysicsWorld {
+pub(crate) fn new_world(friction: f64) -> PhysicsWorld {
     let mut w = PhysicsWorld::new();
     w.integration_parameters.dt = DT as f32;
     w.integration_parameters.num_solver_iterations = 8;
     let ground = ColliderBuilder::cuboid(20.0, 0.05)
         .translation(Vector::new(0.0, -0.05))
-        .friction(1.0)
+        .friction(friction as f32)
         .collision_groups(InteractionGroups::new(Group::GROUP_1, Group::ALL, InteractionTestMode::And))
         .build();
     w.insert_collider(ground, None);
@@ -130,17 +136,32 @@ pub(crate) fn new_world() -> PhysicsWorld {
 }
 
 /// A dynamic box of the robot (collides with the ground only).
-pub(crate) fn add_box(w: &mut PhysicsWorld, centre: (f64, f64), half: (f64, f64), mass: f64) -> RigidBodyHandle {
+pub(crate) fn add_box(
+    w: &mut PhysicsWorld,
+    centre: (f64, f64),
+    half: (f64, f64),
+    mass: f64,
+    friction: f64,
+) -> RigidBodyHandle {
     let body =
         RigidBodyBuilder::dynamic().translation(Vector::new(centre.0 as f32, centre.1 as f32)).can_sleep(false).build();
     let h = w.insert_body(body);
     let col = ColliderBuilder::cuboid(half.0 as f32, half.1 as f32)
         .mass(mass as f32)
-        .friction(1.0)
+        .friction(friction as f32)
         .collision_groups(InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And))
         .build();
     w.insert_collider(col, Some(h));
     h
+}
+
+/// Adds `dv` (m/s) to the horizontal velocity of every body: a push through the COM.
+pub(crate) fn push_x(w: &mut PhysicsWorld, bodies: &[RigidBodyHandle], dv: f64) {
+    for &h in bodies {
+        let b = &mut w.bodies[h];
+        let lv = b.linvel();
+        b.set_linvel(Vector::new(lv.x + dv as f32, lv.y), true);
+    }
 }
 
 /// Mass-weighted COM position and velocity of the given bodies.
@@ -206,10 +227,11 @@ pub(crate) fn add_leg(
     foot_half: (f64, f64),
     foot_dx: f64,
     torque_limit: Option<f64>,
+    friction: f64,
 ) -> Leg {
-    let thigh = add_box(w, (x, 0.17), (0.012, 0.05), 0.5);
-    let shank = add_box(w, (x, 0.07), (0.012, 0.05), 0.4);
-    let foot = add_box(w, (x + foot_dx, 0.01), foot_half, 0.2);
+    let thigh = add_box(w, (x, 0.17), (0.012, 0.05), 0.5, friction);
+    let shank = add_box(w, (x, 0.07), (0.012, 0.05), 0.4, friction);
+    let foot = add_box(w, (x + foot_dx, 0.01), foot_half, 0.2, friction);
     let (kp, kd) = (200.0f32, 5.0f32);
     let mut hip = RevoluteJointBuilder::new()
         .local_anchor1(Vector::new(x as f32, -0.12))
@@ -257,10 +279,10 @@ pub struct SteppingSim {
 impl SteppingSim {
     /// The robot standing at rest in its initial pose, before any settling.
     fn build(cfg: SteppingConfig) -> Self {
-        let mut w = new_world();
-        let trunk = add_box(&mut w, (0.0, 0.34), (0.07, 0.12), 3.0);
-        let left = add_leg(&mut w, trunk, -0.045, (0.035, 0.01), 0.0, None);
-        let right = add_leg(&mut w, trunk, 0.045, (0.035, 0.01), 0.0, None);
+        let mut w = new_world(cfg.friction);
+        let trunk = add_box(&mut w, (0.0, 0.34), (0.07, 0.12), cfg.trunk_mass_kg, cfg.friction);
+        let left = add_leg(&mut w, trunk, -0.045, (0.035, 0.01), 0.0, None, cfg.friction);
+        let right = add_leg(&mut w, trunk, 0.045, (0.035, 0.01), 0.0, None, cfg.friction);
         let mut bodies = vec![trunk];
         for l in [&left, &right] {
             bodies.extend([l.thigh, l.shank, l.foot]);
@@ -291,11 +313,7 @@ impl SteppingSim {
             sim.w.step();
         }
         let v0 = sim.cfg.start_velocity_m_s * (2.0 * rng.random::<f64>() - 1.0);
-        for &h in &sim.bodies {
-            let b = &mut sim.w.bodies[h];
-            let lv = b.linvel();
-            b.set_linvel(Vector::new(lv.x + v0 as f32, lv.y), true);
-        }
+        push_x(&mut sim.w, &sim.bodies, v0);
         // One-cycle ramp of amplitude and lift, phase from 0 to 2π.
         let dphi = 2.0 * PI * sim.cfg.freq_hz * DT;
         while sim.phase < 2.0 * PI {
@@ -348,6 +366,11 @@ impl SteppingSim {
     /// Trunk centre height (m).
     pub fn trunk_height(&self) -> f64 {
         self.w.bodies[self.trunk].translation().y as f64
+    }
+
+    /// A lateral push: `dv` (m/s, + = right) added to every body's velocity.
+    pub fn push(&mut self, dv: f64) {
+        push_x(&mut self.w, &self.bodies, dv);
     }
 
     /// Applies u(k) (clamped to [u_min, u_max]) until the next section.

@@ -17,8 +17,9 @@
 //! **The nominal pattern is deliberately poor**: A0w = 0.02 rad (the spec's
 //! prototype used 0.10), so the robot marks time almost on the spot and the
 //! learner has to discover larger amplitudes. Actions are clamped to
-//! u ∈ [0, 0.18] rad (total amplitude ≤ 0.20 rad), 0.04 rad below the
-//! first falling constant u.
+//! u ∈ [0, 0.28] rad, past the first falling constant u ≈ 0.22 rad: the
+//! fastest action is not the clamp, and a learner that pushes its
+//! amplitude too far falls (the episode ends with the fall reward).
 //!
 //! Section at φ = kπ (once per step). State x = (trunk pitch (rad), pitch rate
 //! (rad/s), forward COM velocity (m/s)). Reward = forward COM progress over the
@@ -30,7 +31,9 @@ use rapier2d::prelude::*;
 
 use std::f64::consts::PI;
 
-use super::stepping::{add_box, add_leg, com, new_world, set_angle_target, set_lin_target, Leg, DT, FALL_HEIGHT};
+use super::stepping::{
+    add_box, add_leg, com, new_world, push_x, set_angle_target, set_lin_target, Leg, DT, FALL_HEIGHT,
+};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct WalkingConfig {
@@ -50,6 +53,10 @@ pub struct WalkingConfig {
     /// Weight of the pitch² penalty in the reward.
     pub pitch_weight: f64,
     pub fall_reward: f64,
+    /// Trunk mass (kg); a disturbance parameter (model variation).
+    pub trunk_mass_kg: f64,
+    /// Friction coefficient of ground and feet; a disturbance parameter.
+    pub friction: f64,
 }
 
 impl Default for WalkingConfig {
@@ -60,10 +67,12 @@ impl Default for WalkingConfig {
             lift_m: 0.025,
             torque_limit: 1.5,
             u_min: 0.0,
-            u_max: 0.18,
+            u_max: 0.28,
             start_velocity_m_s: 0.02,
             pitch_weight: 0.1,
             fall_reward: -1.0,
+            trunk_mass_kg: 3.0,
+            friction: 1.0,
         }
     }
 }
@@ -118,11 +127,7 @@ impl WalkingSim {
             sim.w.step();
         }
         let v0 = sim.cfg.start_velocity_m_s * (2.0 * rng.random::<f64>() - 1.0);
-        for &h in &sim.bodies {
-            let b = &mut sim.w.bodies[h];
-            let lv = b.linvel();
-            b.set_linvel(Vector::new(lv.x + v0 as f32, lv.y), true);
-        }
+        push_x(&mut sim.w, &sim.bodies, v0);
         let dphi = 2.0 * PI * sim.cfg.freq_hz * DT;
         let steps = (2.0 * PI / dphi).round() as usize;
         for i in 0..steps {
@@ -137,11 +142,11 @@ impl WalkingSim {
     }
 
     fn build(cfg: WalkingConfig) -> Self {
-        let mut w = new_world();
-        let trunk = add_box(&mut w, (0.0, 0.34), (0.05, 0.12), 3.0);
+        let mut w = new_world(cfg.friction);
+        let trunk = add_box(&mut w, (0.0, 0.34), (0.05, 0.12), cfg.trunk_mass_kg, cfg.friction);
         let tl = Some(cfg.torque_limit);
-        let left = add_leg(&mut w, trunk, 0.0, (0.05, 0.01), 0.01, tl);
-        let right = add_leg(&mut w, trunk, 0.0, (0.05, 0.01), 0.01, tl);
+        let left = add_leg(&mut w, trunk, 0.0, (0.05, 0.01), 0.01, tl, cfg.friction);
+        let right = add_leg(&mut w, trunk, 0.0, (0.05, 0.01), 0.01, tl, cfg.friction);
         let mut bodies = vec![trunk];
         for l in [&left, &right] {
             bodies.extend([l.thigh, l.shank, l.foot]);
@@ -203,6 +208,11 @@ impl WalkingSim {
             set_angle_target(&mut self.w, leg.ankle, -hip);
             set_lin_target(&mut self.w, leg.knee, l);
         }
+    }
+
+    /// A fore-aft push: `dv` (m/s, + = forward) added to every body's velocity.
+    pub fn push(&mut self, dv: f64) {
+        push_x(&mut self.w, &self.bodies, dv);
     }
 
     /// Applies u(k) (clamped) for one step, to the next section φ = (k+1)π.
