@@ -174,6 +174,33 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, var.sqrt())
 }
 
+/// The 0.975 quantile of Student's t with `df` degrees of freedom: exact
+/// table values to df = 30, the Cornish–Fisher expansion beyond (error < 1e-4).
+pub fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281, 2.2010, 2.1788, 2.1604,
+        2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860, 2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518,
+        2.0484, 2.0452, 2.0423,
+    ];
+    match df {
+        0 => f64::NAN,
+        1..=30 => T[df - 1],
+        _ => {
+            let (z, d) = (1.959964f64, df as f64);
+            z + (z.powi(3) + z) / (4.0 * d) + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * d * d)
+        }
+    }
+}
+
+/// Half-width of the 95 % t-interval of the mean of `v` (NaN for fewer than two values).
+pub fn t_half_width(v: &[f64]) -> f64 {
+    if v.len() < 2 {
+        return f64::NAN;
+    }
+    let (_, sd) = mean_std(v);
+    t975(v.len() - 1) * sd / (v.len() as f64).sqrt()
+}
+
 /// One step of a per-step summary.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepStat {
@@ -199,6 +226,19 @@ pub fn per_step(k: &[i64], v: &[f64]) -> Vec<StepStat> {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn t_quantiles_match_tables_and_tend_to_the_normal() {
+        assert_eq!(t975(9), 2.2622);
+        assert!((t975(40) - 2.0211).abs() < 1e-3, "{}", t975(40));
+        assert!((t975(120) - 1.9799).abs() < 1e-3, "{}", t975(120));
+        assert!((t975(100_000) - 1.95998).abs() < 1e-4);
+        // n = 4, sd = 1.2910 (values 1..4): 3.1824 · 1.2910 / 2
+        let h = t_half_width(&[1.0, 2.0, 3.0, 4.0]);
+        assert!((h - 3.1824 * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12, "{h}");
+        assert!(t_half_width(&[1.0]).is_nan());
+    }
+
     use super::*;
 
     #[test]

@@ -3,12 +3,15 @@
 //! engine ([`crate::pipeline::stage`]); it is re-exported here so a stage file
 //! reads `use super::{Stage, StageCtx, ...}`.
 
+pub mod disturbed;
 pub mod gpc_cv;
 pub mod gpc_train;
 pub mod gpr_cv;
 pub mod gpr_grid;
 pub mod gpr_train;
+pub mod model_free_train;
 pub mod policy_eval;
+pub mod policy_search;
 pub mod report;
 pub mod rl_train;
 pub mod source;
@@ -49,6 +52,8 @@ fn all_kinds() -> Vec<Box<dyn DynStage>> {
         kind::<stepping_rollouts::SteppingRollouts>(),
         kind::<walking_rollouts::WalkingRollouts>(),
         kind::<rl_train::RlTrain>(),
+        kind::<policy_search::PolicySearch>(),
+        kind::<model_free_train::ModelFreeTrain>(),
         kind::<policy_eval::PolicyEval>(),
         // reports
         kind::<report::Report>(),

@@ -1,14 +1,28 @@
 //! `rl_train`: the actor-critic of seed 000 section V run on the learned GP
-//! model (loop step 3). Start states and the NGnet grid range come from the
-//! transitions table; x(k+1) is sampled from the GP's predictive
-//! distribution. Writes the policy (JSON) and the learning curve.
+//! model (loop step 3). Start states, the NGnet grid range and the action
+//! range come from the transitions tables (`data`, every iteration's data so
+//! far); x(k+1) is sampled from the GP's predictive distribution. With
+//! `init` (the previous iteration's policy) actor and critic continue from
+//! its weights, carried onto this iteration's grid. Writes the policy (JSON)
+//! and the learning curve.
+//!
+//! Settings: the defaults are the spec's, with the walking changes in
+//! [`AcParams::for_task`]. Seeds: the paper pipeline reports learner seeds
+//! 0–9 on the `evaluation` episodes; settings may be compared only on other
+//! learner seeds (100 and up) and the `tuning` episodes. Not yet done:
+//! `average_last` and the walking grid were chosen in an earlier round by
+//! comparing learner seeds 0–3 undisturbed, and have not been re-chosen on
+//! tuning seeds since; nothing in this round was tuned on reported seeds.
 
 use anyhow::Context;
 
+use super::stepping_rollouts::{read_policy, write_policy};
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
-use crate::rl::actor_critic::{train, AcParams, EpisodeStat, PolicyFile};
+use crate::rl::actor_critic::{state_box, train, AcParams, EpisodeStat, ModelStarts, PolicyFile};
+use crate::rl::controller::{Controller, Policy};
 use crate::rl::model::{load_model, TransitionModel};
+use crate::rl::ngnet::NgNet;
 use crate::rl::task::{ModelEnv, Task, ACTION};
 
 crate::stage_params! {
@@ -37,48 +51,64 @@ crate::stage_params! {
         average_last: Option<f64> = None, unit "1";
         /// Seed of the learner's random streams (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
+        /// Learning iteration: each has its own random stream.
+        iteration: u32 = 1, unit "";
     }
 }
 
 pub struct RlTrain;
 
-/// Start states (rows of the table, policy-state order) and their range.
-pub(crate) fn start_states(path: &std::path::Path, names: &[String]) -> anyhow::Result<Vec<Vec<f64>>> {
-    let df = data::read_table(path)?;
-    let fell = if df.column("fell").is_ok() { data::column_f64(&df, "fell", path)? } else { vec![0.0; df.height()] };
-    let cols: Vec<Vec<f64>> = names.iter().map(|n| data::column_f64(&df, n, path)).collect::<Result<_, _>>()?;
-    let rows: Vec<Vec<f64>> =
-        (0..df.height()).filter(|&i| fell[i] == 0.0).map(|i| cols.iter().map(|c| c[i]).collect()).collect();
-    if rows.is_empty() {
-        anyhow::bail!("{}: no transitions without a fall to start episodes from", path.display());
+/// The transitions tables as training sees them: start states (rows without
+/// a fall, policy-state order), the actions, and the number of rows.
+pub(crate) struct TrainingData {
+    pub starts: Vec<Vec<f64>>,
+    pub actions: Vec<f64>,
+    pub rows: usize,
+}
+
+/// Reads every table of `paths` (rows in file order).
+pub(crate) fn training_data(paths: &[std::path::PathBuf], names: &[String]) -> anyhow::Result<TrainingData> {
+    let mut d = TrainingData { starts: Vec::new(), actions: Vec::new(), rows: 0 };
+    for path in paths {
+        let df = data::read_table(path)?;
+        let n = df.height();
+        let fell = match data::column_f64(&df, "fell", path) {
+            Ok(f) => f,
+            Err(data::DataError::MissingColumn { .. }) => vec![0.0; n],
+            Err(e) => return Err(e.into()),
+        };
+        let cols: Vec<Vec<f64>> = names.iter().map(|c| data::column_f64(&df, c, path)).collect::<Result<_, _>>()?;
+        d.starts.extend((0..n).filter(|&i| fell[i] == 0.0).map(|i| cols.iter().map(|c| c[i]).collect()));
+        d.actions.extend(data::column_f64(&df, ACTION, path)?);
+        d.rows += n;
     }
-    Ok(rows)
+    if d.starts.is_empty() {
+        let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+        anyhow::bail!("{}: no transitions without a fall to start episodes from", names.join(", "));
+    }
+    Ok(d)
 }
 
 pub(crate) fn train_on(
     model: &dyn TransitionModel,
-    data_path: &std::path::Path,
+    data_paths: &[std::path::PathBuf],
+    init: Option<&PolicyFile>,
     p: &RlTrainParams,
     seed: u64,
     tick: impl FnMut(usize),
-) -> anyhow::Result<(PolicyFile, Vec<EpisodeStat>)> {
+) -> anyhow::Result<(PolicyFile, Vec<EpisodeStat>, usize)> {
     let (names, _) = ModelEnv::state_features(model, p.task)?;
-    let starts = start_states(data_path, &names)?;
-    let dims = names.len();
-    let lo: Vec<f64> = (0..dims).map(|d| starts.iter().map(|s| s[d]).fold(f64::INFINITY, f64::min)).collect();
-    let hi: Vec<f64> = (0..dims).map(|d| starts.iter().map(|s| s[d]).fold(f64::NEG_INFINITY, f64::max)).collect();
-    let df = data::read_table(data_path)?;
-    let u = data::column_f64(&df, ACTION, data_path)?;
+    let data = training_data(data_paths, &names)?;
+    let (lo, hi) = state_box(&data.starts);
     let (t_lo, t_hi) = p.task.u_range();
-    let u_lo = u.iter().cloned().fold(f64::INFINITY, f64::min).max(t_lo);
-    let u_hi = u.iter().cloned().fold(f64::NEG_INFINITY, f64::max).min(t_hi);
+    let u_lo = data.actions.iter().cloned().fold(f64::INFINITY, f64::min).max(t_lo);
+    let u_hi = data.actions.iter().cloned().fold(f64::NEG_INFINITY, f64::max).min(t_hi);
     if !(u_lo <= u_hi) {
-        anyhow::bail!(
-            "{}: column `{ACTION}` has no values inside the task's action range [{t_lo}, {t_hi}]",
-            data_path.display()
-        );
+        anyhow::bail!("column `{ACTION}` has no values inside the task's action range [{t_lo}, {t_hi}]");
     }
     let exit = p.exit_reward.unwrap_or(p.task.model_exit_reward());
+    let grid = p.grid.unwrap_or(p.task.default_grid());
+    let net = NgNet::new(lo.clone(), hi.clone(), grid);
     let env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
     let ac = AcParams {
         gamma: p.gamma.unwrap_or(p.task.default_gamma()),
@@ -87,11 +117,13 @@ pub(crate) fn train_on(
         sigma_max: p.sigma_max,
         episodes: p.episodes,
         sections: p.sections,
-        grid: p.grid.unwrap_or(p.task.default_grid()),
+        grid,
         seed,
         average_last: p.average_last.unwrap_or(p.task.default_average_last()),
     };
-    Ok(train(&env, &starts, &ac, tick)?)
+    let mut on = ModelStarts { env: &env, starts: &data.starts };
+    let (policy, curve) = train(&mut on, net, init, &ac, None, tick)?;
+    Ok((policy, curve, data.rows))
 }
 
 pub(crate) fn curve_table(curve: &[EpisodeStat]) -> Table {
@@ -106,9 +138,8 @@ pub(crate) fn curve_table(curve: &[EpisodeStat]) -> Table {
 
 impl Stage for RlTrain {
     const KIND: &'static str = "rl_train";
-    const VERSION: u32 = 1;
-    const DOC: &'static str =
-        "actor-critic (NGnet critic, TD(0), Gaussian policy, eligibility traces) on a GP transition model";
+    const VERSION: u32 = 2;
+    const DOC: &'static str = "actor-critic (NGnet critic, TD(0), Gaussian policy, eligibility traces) on a GP transition model, warm-started from the previous iteration";
     type Params = RlTrainParams;
     fn inputs() -> Vec<InputDecl> {
         vec![
@@ -116,12 +147,20 @@ impl Stage for RlTrain {
                 "model",
                 "GP JSON from gpr_train (features: state columns and u_rad; targets: next_<state>)",
             ),
-            InputDecl::one("data", "transitions table: start states and the NGnet range"),
+            InputDecl::many(
+                "data",
+                "transitions tables (all data so far): start states, NGnet range, action range; their rows are the simulator transitions this policy used",
+            ),
+            InputDecl::optional("init", "the previous iteration's policy (rl_train): warm start"),
         ]
     }
     fn outputs(_: &RlTrainParams) -> Vec<OutputDecl> {
         vec![
-            OutputDecl::dataset("policy", "policy.json", "the learned policy (NGnet, w_mu, w_sigma, critic, settings)"),
+            OutputDecl::dataset(
+                "policy",
+                "policy.json",
+                "the learned policy (NGnet, w_mu, w_sigma, critic, settings, sim_transitions)",
+            ),
             OutputDecl::dataset(
                 "curve",
                 "curve.parquet",
@@ -156,13 +195,23 @@ impl Stage for RlTrain {
     }
     fn run(p: &RlTrainParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         let model = load_model(ctx.input("model")?)?;
+        let init = match ctx.input_opt("init") {
+            Some(path) => {
+                let prev = read_policy(path, p.task)?;
+                Some(prev.actor_critic().cloned().with_context(|| {
+                    format!("{}: warm start needs an actor-critic policy (from rl_train)", path.display())
+                })?)
+            }
+            None => None,
+        };
         let pb = ctx.progress(p.episodes as u64, "episodes");
-        let seed = crate::seed::derive_seed(ctx.seed, &format!("rl_train/{}", p.seed));
-        let (policy, curve) = train_on(model.as_ref(), ctx.input("data")?, p, seed, |_| pb.inc(1))?;
+        let seed = crate::seed::derive_seed(ctx.seed, &format!("rl_train/{}/{}", p.seed, p.iteration));
+        let (policy, curve, rows) =
+            train_on(model.as_ref(), ctx.input_list("data"), init.as_ref(), p, seed, |_| pb.inc(1))?;
         pb.finish_and_clear();
-        let json = serde_json::to_string_pretty(&policy).context("serialising the policy")?;
-        let out = ctx.output("policy")?;
-        std::fs::write(out, json).with_context(|| format!("writing {}", out.display()))?;
+        let policy = Policy { sim_transitions: rows as u64, controller: Controller::ActorCritic(policy) };
+        write_policy(ctx, &policy)?;
+        let Controller::ActorCritic(ac) = &policy.controller else { unreachable!() };
         data::write_parquet(ctx.output("curve")?, &curve_table(&curve), &ctx.file_meta())
             .context("writing the learning curve")?;
         let tail = &curve[curve.len().saturating_sub(100)..];
@@ -172,7 +221,8 @@ impl Stage for RlTrain {
             ("return_first100".into(), mean(head)),
             ("return_last100".into(), mean(tail)),
             ("terminated_episodes".into(), curve.iter().filter(|c| c.terminated).count() as f64),
-            ("basis_functions".into(), policy.net.len() as f64),
+            ("basis_functions".into(), ac.net.len() as f64),
+            ("sim_transitions".into(), rows as f64),
         ]))
     }
 }

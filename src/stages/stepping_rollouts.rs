@@ -5,14 +5,16 @@
 
 use anyhow::Context;
 
+use super::disturbed::DisturbanceParams;
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
-use crate::rl::actor_critic::PolicyFile;
+use crate::rl::controller::Policy;
 use crate::rl::rollout::{run_rollouts, Noise, Transition};
 use crate::rl::task::{Task, ACTION};
 
 crate::stage_params! {
     pub struct RolloutParams {
+        ..disturbance: DisturbanceParams;
         /// Number of independent rollouts (each its own start perturbation and noise stream).
         rollouts: usize = 5, unit "rollouts";
         /// Poincaré sections per rollout.
@@ -21,13 +23,16 @@ crate::stage_params! {
         noise: Noise = Noise::Auto, unit "";
         /// Standard deviation of Gaussian exploration noise on u.
         noise_std: f64 = 0.03, unit "rad";
-        /// Seed of the start perturbations and the noise, mixed with the pipeline seed
-        /// (a matrix over `seed` repeats a learning chain per seed).
+        /// Seed of the start perturbations, disturbances and noise, mixed with the pipeline
+        /// seed (a matrix over `seed` repeats a learning chain per learner seed).
         seed: u64 = 0, unit "";
+        /// Learning iteration whose data these are: each iteration has its own episodes and noise stream.
+        iteration: u32 = 1, unit "";
     }
 }
 
-pub(crate) fn check_rollout_params(p: &RolloutParams) -> Result<(), super::params::ParamError> {
+pub(crate) fn check_rollout_params(task: Task, p: &RolloutParams) -> Result<(), super::params::ParamError> {
+    p.disturbance.resolve(task)?;
     let err = |k: &str, m: String| Err(super::params::ParamError { key: Some(k.into()), message: m });
     if p.rollouts == 0 {
         return err("rollouts", "rollouts must be at least 1".into());
@@ -41,16 +46,24 @@ pub(crate) fn check_rollout_params(p: &RolloutParams) -> Result<(), super::param
     Ok(())
 }
 
-/// Reads a policy JSON written by `rl_train` and checks it is for `task`.
-pub(crate) fn read_policy(path: &std::path::Path, task: Task) -> anyhow::Result<PolicyFile> {
+/// Reads a policy JSON (from `rl_train`, `model_free_train` or `policy_search`) and checks it is for `task`.
+pub(crate) fn read_policy(path: &std::path::Path, task: Task) -> anyhow::Result<Policy> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading policy {}", path.display()))?;
-    let p: PolicyFile =
-        serde_json::from_str(&text).with_context(|| format!("{}: not a policy JSON from rl_train", path.display()))?;
+    let p: Policy = serde_json::from_str(&text).with_context(|| {
+        format!("{}: not a policy JSON from rl_train, model_free_train or policy_search", path.display())
+    })?;
     p.validate().with_context(|| format!("{}: invalid policy", path.display()))?;
-    if p.task != task {
-        anyhow::bail!("{}: policy is for task `{}`, expected `{}`", path.display(), p.task.name(), task.name());
+    if p.task() != task {
+        anyhow::bail!("{}: policy is for task `{}`, expected `{}`", path.display(), p.task().name(), task.name());
     }
     Ok(p)
+}
+
+/// Writes a policy JSON to output `policy`.
+pub(crate) fn write_policy(ctx: &StageCtx, policy: &Policy) -> anyhow::Result<()> {
+    let json = serde_json::to_string_pretty(policy).context("serialising the policy")?;
+    let out = ctx.output("policy")?;
+    std::fs::write(out, json).with_context(|| format!("writing {}", out.display()))
 }
 
 /// The transitions table: `meta_rollout`, `meta_k`, state columns, `u_rad`,
@@ -80,6 +93,7 @@ pub(crate) fn transitions_table(task: Task, rows: &[Transition]) -> Table {
 
 pub(crate) fn run_task(task: Task, p: &RolloutParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
     let policy = ctx.input_opt("policy").map(|path| read_policy(path, task)).transpose()?;
+    let disturbance = p.disturbance.get(task)?;
     let pb = ctx.progress((p.rollouts * p.sections) as u64, "sections");
     let tick = || pb.inc(1);
     let rows = run_rollouts(
@@ -89,7 +103,8 @@ pub(crate) fn run_task(task: Task, p: &RolloutParams, ctx: &StageCtx) -> anyhow:
         policy.as_ref(),
         p.noise,
         p.noise_std,
-        ctx.stream_seed(&format!("rollouts/{}", p.seed)),
+        &disturbance,
+        ctx.stream_seed(&format!("rollouts/{}/{}", p.seed, p.iteration)),
         &tick,
     );
     pb.finish_and_clear();
@@ -110,21 +125,21 @@ pub struct SteppingRollouts;
 
 impl Stage for SteppingRollouts {
     const KIND: &'static str = "stepping_rollouts";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str = "frontal-plane stepping transitions at the Poincaré section θ̇_roll = 0 (nominal pattern or a policy, plus exploration noise)";
     type Params = RolloutParams;
     fn inputs() -> Vec<InputDecl> {
-        vec![InputDecl::optional("policy", "policy JSON from rl_train (absent: nominal pattern)")]
+        vec![InputDecl::optional("policy", "policy JSON (absent: nominal pattern)")]
     }
     fn outputs(_: &RolloutParams) -> Vec<OutputDecl> {
         vec![OutputDecl::dataset(
             "data",
             "transitions.parquet",
-            "one row per transition: meta_rollout, meta_k, roll_rad, phase_rad, u_rad, next_roll_rad, next_phase_rad, reward, fell, meta_missed",
+            "one row per transition (states as measured): meta_rollout, meta_k, roll_rad, phase_rad, u_rad, next_roll_rad, next_phase_rad, reward, fell, meta_missed",
         )]
     }
     fn check(p: &RolloutParams) -> Result<(), super::params::ParamError> {
-        check_rollout_params(p)
+        check_rollout_params(Task::Stepping, p)
     }
     fn run(p: &RolloutParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         run_task(Task::Stepping, p, ctx)
@@ -162,7 +177,15 @@ pub(crate) mod tests {
     #[test]
     fn stepping_rollouts_write_the_documented_columns() {
         let dir = tempfile::tempdir().unwrap();
-        let p = RolloutParams { rollouts: 2, sections: 4, noise: Noise::Auto, noise_std: 0.03, seed: 0 };
+        let p = RolloutParams {
+            disturbance: DisturbanceParams::undisturbed(),
+            rollouts: 2,
+            sections: 4,
+            noise: Noise::Auto,
+            noise_std: 0.03,
+            seed: 0,
+            iteration: 1,
+        };
         let c = ctx(dir.path(), "stepping_rollouts", &[], &["data"]);
         let m = SteppingRollouts::run(&p, &c).unwrap();
         assert_eq!(m["transitions"], 8.0);
@@ -197,14 +220,17 @@ pub(crate) mod tests {
         use crate::rl::ngnet::NgNet;
         use crate::rl::policy::GaussianPolicy;
         let net = NgNet::new(vec![0.0], vec![1.0], 3);
-        let pf = PolicyFile {
-            task: Task::Walking,
-            state_names: vec!["velocity_m_s".into()],
-            policy: GaussianPolicy::new(net.len(), 0.03),
-            critic: vec![0.0; 3],
-            net,
-            u_range: (0.0, 0.18),
-            params: AcParams::for_task(Task::Walking),
+        let pf = Policy {
+            sim_transitions: 200,
+            controller: crate::rl::controller::Controller::ActorCritic(crate::rl::actor_critic::PolicyFile {
+                task: Task::Walking,
+                state_names: vec!["velocity_m_s".into()],
+                policy: GaussianPolicy::new(net.len(), 0.03),
+                critic: vec![0.0; 3],
+                net,
+                u_range: (0.0, 0.18),
+                params: AcParams::for_task(Task::Walking),
+            }),
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("policy.json");

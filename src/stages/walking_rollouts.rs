@@ -11,11 +11,11 @@ pub struct WalkingRollouts;
 
 impl Stage for WalkingRollouts {
     const KIND: &'static str = "walking_rollouts";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str = "sagittal-plane walking transitions once per step (nominal pattern A0w = 0.02 rad, or a policy, plus exploration noise)";
     type Params = RolloutParams;
     fn inputs() -> Vec<InputDecl> {
-        vec![InputDecl::optional("policy", "policy JSON from rl_train (absent: nominal pattern)")]
+        vec![InputDecl::optional("policy", "policy JSON (absent: nominal pattern)")]
     }
     fn outputs(_: &RolloutParams) -> Vec<OutputDecl> {
         vec![OutputDecl::dataset(
@@ -25,7 +25,7 @@ impl Stage for WalkingRollouts {
         )]
     }
     fn check(p: &RolloutParams) -> Result<(), super::params::ParamError> {
-        check_rollout_params(p)
+        check_rollout_params(Task::Walking, p)
     }
     fn run(p: &RolloutParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         run_task(Task::Walking, p, ctx)

@@ -1,0 +1,276 @@
+//! `policy_search`: the hand-made baselines of the learning study, found by
+//! grid search on the simulator.
+//!
+//! - `best_constant`: u(k) = u for every state. A coarse grid over the
+//!   task's action range (`u_step`), then a grid four times finer around
+//!   the best coarse value. Stepping: the smallest mean |θ_roll − θ_d|
+//!   among the actions that never fall; walking: the fastest action that
+//!   never falls. Searched by default on the `evaluation` episodes, i.e.
+//!   the best constant in hindsight on exactly the episodes it is reported
+//!   on: no constant action does better there (the study's definition for
+//!   walking: "the fastest constant action that never falls in the
+//!   evaluation episodes").
+//! - `feedback`: a hand-designed linear law on the section state,
+//!   u = u0 + Σ_i k_i (x_i − x_ref,i). Stepping: x_ref = (θ_d, 0), so the
+//!   law pushes θ_roll back to its target (k_roll < 0: a roll further out
+//!   than θ_d gets a smaller hip amplitude); walking: x_ref = the mean
+//!   measured state under the best constant, and the law trades speed for
+//!   stability (slow down when pitching or moving faster than usual). u0 is
+//!   the best constant (on the same episodes) plus `u0_offsets`; gains
+//!   from the small grids `gains_<state>`. Searched by default on the
+//!   `tuning` episodes, disjoint from the evaluation.
+//!
+//! Both write a policy JSON (sim_transitions 0: hand-made) and the table of
+//! every candidate's score.
+
+use anyhow::Context;
+
+use super::disturbed::{DisturbanceParams, PolicyKind};
+use super::policy_eval::{check_episode_set, episodes_seed, per_episode};
+use super::stepping_rollouts::write_policy;
+use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
+use crate::data::{self, Table};
+use crate::rl::controller::{Controller, Policy};
+use crate::rl::disturbance::Disturbance;
+use crate::rl::rollout::evaluate_with;
+use crate::rl::task::Task;
+use crate::sim::stepping::SteppingConfig;
+
+crate::stage_params! {
+    pub struct PolicySearchParams {
+        ..disturbance: DisturbanceParams;
+        /// Task: `stepping` or `walking`.
+        task: Task, unit "";
+        /// `best_constant` or `feedback`.
+        policy_kind: PolicyKind, unit "";
+        /// Episodes each candidate runs.
+        episodes: usize = 10, unit "episodes";
+        /// `evaluation` or `tuning` (default: evaluation for best_constant, tuning for feedback).
+        episode_set: Option<String> = None, unit "";
+        /// Sections per episode.
+        sections: usize = 40, unit "sections";
+        /// First section of the score window (1-based).
+        from: usize = 10, unit "section";
+        /// Coarse step of the constant-action grid.
+        u_step: f64 = 0.01, unit "rad";
+        /// feedback: offsets added to the best constant for u0.
+        u0_offsets: Option<Vec<f64>> = None, unit "rad";
+        /// feedback gains on the first state column (stepping θ_roll, walking pitch); default per task.
+        gains_1: Option<Vec<f64>> = None, unit "rad/unit";
+        /// feedback gains on the second state column (stepping phase, walking pitch rate).
+        gains_2: Option<Vec<f64>> = None, unit "rad/unit";
+        /// feedback gains on the third state column (walking velocity).
+        gains_3: Option<Vec<f64>> = None, unit "rad/unit";
+    }
+}
+
+/// Default feedback grids per task: (u0 offsets, gains per state column).
+fn default_grids(task: Task) -> (Vec<f64>, Vec<Vec<f64>>) {
+    match task {
+        Task::Stepping => (vec![0.0], vec![vec![0.0, -1.0, -2.0, -3.0, -4.0, -6.0], vec![-0.1, 0.0, 0.1]]),
+        Task::Walking => {
+            (vec![0.0, 0.01, 0.02, 0.04], vec![vec![-0.5, 0.0, 0.5], vec![-0.05, 0.0, 0.05], vec![-1.0, -0.5, 0.0]])
+        }
+    }
+}
+
+/// A candidate's score: the metric, and whether any episode fell.
+#[derive(Debug, Clone, Copy)]
+struct Score {
+    metric: f64,
+    falls: usize,
+}
+
+/// Better = no falls first, then the task's direction (stepping smaller, walking larger).
+fn better(task: Task, a: Score, b: Score) -> bool {
+    if (a.falls == 0) != (b.falls == 0) {
+        return a.falls == 0;
+    }
+    if a.falls > 0 && a.falls != b.falls {
+        return a.falls < b.falls;
+    }
+    match task {
+        Task::Stepping => a.metric < b.metric,
+        Task::Walking => a.metric > b.metric,
+    }
+}
+
+struct Search<'a> {
+    task: Task,
+    p: &'a PolicySearchParams,
+    d: Disturbance,
+    base_seed: u64,
+    /// (u0, gains, score) of every candidate, in the order tried.
+    tried: Vec<(f64, Vec<f64>, Score)>,
+}
+
+impl Search<'_> {
+    fn score(&mut self, u0: f64, x_ref: &[f64], gains: &[f64]) -> Score {
+        let (lo, hi) = self.task.u_range();
+        let rule = |x: &[f64]| {
+            let du: f64 = gains.iter().zip(x_ref).zip(x).map(|((g, r), v)| g * (v - r)).sum();
+            (u0 + du).clamp(lo, hi)
+        };
+        let runs = evaluate_with(self.task, &rule, self.p.episodes, self.p.sections, &self.d, self.base_seed);
+        let per = per_episode(self.task, &runs, self.p.from, self.p.sections);
+        let s = Score { metric: crate::report::stats::mean_std(&per).0, falls: runs.iter().filter(|r| r.fell).count() };
+        self.tried.push((u0, gains.to_vec(), s));
+        s
+    }
+
+    /// Coarse grid over the action range, then a 4× finer grid around the best.
+    fn best_constant(&mut self) -> (f64, Score) {
+        let (lo, hi) = self.task.u_range();
+        let dims = self.task.state_columns().len();
+        let zero = vec![0.0; dims];
+        let grid = |a: f64, b: f64, step: f64| {
+            let n = ((b - a) / step).round() as usize;
+            (0..=n).map(|i| (a + i as f64 * step).min(b)).collect::<Vec<f64>>()
+        };
+        let mut best: Option<(f64, Score)> = None;
+        for u in grid(lo, hi, self.p.u_step) {
+            let s = self.score(u, &zero, &zero);
+            if best.is_none_or(|(_, b)| better(self.task, s, b)) {
+                best = Some((u, s));
+            }
+        }
+        let (u_c, _) = best.expect("the grid has at least one value");
+        let fine = self.p.u_step / 4.0;
+        for u in grid((u_c - self.p.u_step).max(lo), (u_c + self.p.u_step).min(hi), fine) {
+            if self.tried.iter().any(|(v, _, _)| (v - u).abs() < 1e-12) {
+                continue;
+            }
+            let s = self.score(u, &zero, &zero);
+            if better(self.task, s, best.unwrap().1) {
+                best = Some((u, s));
+            }
+        }
+        best.unwrap()
+    }
+}
+
+pub struct PolicySearch;
+
+impl Stage for PolicySearch {
+    const KIND: &'static str = "policy_search";
+    const VERSION: u32 = 1;
+    const DOC: &'static str = "hand-made baselines by grid search on the simulator: the best constant action, or a linear feedback law on the section state";
+    type Params = PolicySearchParams;
+    fn inputs() -> Vec<InputDecl> {
+        vec![]
+    }
+    fn outputs(_: &PolicySearchParams) -> Vec<OutputDecl> {
+        vec![
+            OutputDecl::dataset("policy", "policy.json", "the chosen constant action or linear law"),
+            OutputDecl::dataset(
+                "grid",
+                "grid.parquet",
+                "every candidate: u0_rad, gain_1..gain_d, metric, falls (in the order tried)",
+            ),
+        ]
+    }
+    fn check(p: &PolicySearchParams) -> Result<(), super::params::ParamError> {
+        let err = |k: &str, m: String| Err(super::params::ParamError { key: Some(k.into()), message: m });
+        p.disturbance.resolve(p.task)?;
+        if let Some(set) = &p.episode_set {
+            check_episode_set(set)?;
+        }
+        if !matches!(p.policy_kind, PolicyKind::BestConstant | PolicyKind::Feedback) {
+            return err(
+                "policy_kind",
+                format!("policy_search makes `best_constant` or `feedback`, not `{}`", p.policy_kind.name()),
+            );
+        }
+        if p.episodes == 0 || p.from == 0 || p.from > p.sections {
+            return err("episodes", "episodes ≥ 1 and 1 ≤ from ≤ sections".into());
+        }
+        if !(p.u_step > 0.0 && p.u_step.is_finite()) {
+            return err("u_step", format!("u_step must be > 0, got {}", p.u_step));
+        }
+        if p.task == Task::Stepping && p.gains_3.is_some() {
+            return err("gains_3", "stepping has two state columns (roll, phase): no gains_3".into());
+        }
+        Ok(())
+    }
+    fn run(p: &PolicySearchParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
+        let task = p.task;
+        let set = p.episode_set.clone().unwrap_or_else(|| {
+            if p.policy_kind == PolicyKind::BestConstant { "evaluation" } else { "tuning" }.to_string()
+        });
+        let mut search =
+            Search { task, p, d: p.disturbance.get(task)?, base_seed: episodes_seed(ctx, &set), tried: vec![] };
+        let dims = task.state_columns().len();
+        let (u_best, s_best) = search.best_constant();
+        let mut metrics = Metrics::from([
+            ("best_constant_u_rad".into(), u_best),
+            ("best_constant_metric".into(), s_best.metric),
+            ("best_constant_falls".into(), s_best.falls as f64),
+        ]);
+        let controller = if p.policy_kind == PolicyKind::BestConstant {
+            Controller::Constant { task, u: u_best }
+        } else {
+            let (offsets, default_gains) = default_grids(task);
+            let offsets = p.u0_offsets.clone().unwrap_or(offsets);
+            let gains: Vec<Vec<f64>> = [&p.gains_1, &p.gains_2, &p.gains_3]
+                .iter()
+                .take(dims)
+                .enumerate()
+                .map(|(i, g)| (*g).clone().unwrap_or_else(|| default_gains[i].clone()))
+                .collect();
+            let x_ref = match task {
+                Task::Stepping => vec![SteppingConfig::default().theta_d, 0.0],
+                Task::Walking => {
+                    // the mean measured state under the best constant, on the same episodes
+                    let runs = crate::rl::rollout::run_rollouts(
+                        task,
+                        p.episodes,
+                        p.sections,
+                        Some(&Policy { sim_transitions: 0, controller: Controller::Constant { task, u: u_best } }),
+                        crate::rl::rollout::Noise::Gaussian,
+                        0.0,
+                        &search.d,
+                        search.base_seed,
+                        &|| {},
+                    );
+                    (0..dims).map(|i| runs.iter().map(|t| t.x[i]).sum::<f64>() / runs.len().max(1) as f64).collect()
+                }
+            };
+            let mut combos: Vec<Vec<f64>> = vec![vec![]];
+            for g in &gains {
+                combos = combos.iter().flat_map(|c| g.iter().map(move |v| [c.clone(), vec![*v]].concat())).collect();
+            }
+            let pb = ctx.progress((offsets.len() * combos.len()) as u64, "candidates");
+            let mut best: Option<(f64, Vec<f64>, Score)> = None;
+            for off in &offsets {
+                for k in &combos {
+                    let u0 = u_best + off;
+                    let s = search.score(u0, &x_ref, k);
+                    if best.as_ref().is_none_or(|b| better(task, s, b.2)) {
+                        best = Some((u0, k.clone(), s));
+                    }
+                    pb.inc(1);
+                }
+            }
+            pb.finish_and_clear();
+            let (u0, k, s) = best.context("the feedback grid is empty")?;
+            metrics.insert("feedback_u0_rad".into(), u0);
+            for (i, g) in k.iter().enumerate() {
+                metrics.insert(format!("feedback_gain_{}", i + 1), *g);
+            }
+            metrics.insert("feedback_metric".into(), s.metric);
+            metrics.insert("feedback_falls".into(), s.falls as f64);
+            Controller::Linear { task, u0, x_ref, gains: k }
+        };
+        write_policy(ctx, &Policy { sim_transitions: 0, controller })?;
+        let mut t = Table::new().f64("u0_rad", "rad", search.tried.iter().map(|c| c.0).collect());
+        for i in 0..dims {
+            t = t.f64(&format!("gain_{}", i + 1), "rad/unit", search.tried.iter().map(|c| c.1[i]).collect());
+        }
+        let t = t
+            .f64(super::policy_eval::metric_name(task), "", search.tried.iter().map(|c| c.2.metric).collect())
+            .i64("falls", "", search.tried.iter().map(|c| c.2.falls as i64).collect());
+        data::write_parquet(ctx.output("grid")?, &t, &ctx.file_meta()).context("writing the search grid")?;
+        metrics.insert("candidates".into(), search.tried.len() as f64);
+        Ok(metrics)
+    }
+}
