@@ -323,8 +323,9 @@ fn every_section_appears_with_tables_from_its_inputs() {
     let i = lines.iter().position(|l| l.starts_with("| policy |")).unwrap();
     assert_eq!(lines[i + 2], "| walk | 10 | 0.200 | 2.90 | 8 |");
     assert_eq!(lines[i + 7], "| oracle | 10 | 0.700 | 4.40 | 3 |");
-    // stepping learning curve beside the seed's 0.12°
-    assert!(lines.contains(&"| 1 | 1 | 0.150 ± 0.030 | 0 | 0.12° |"));
+    // the stepping study table (stages without policy_kind: iteration 1 is the GP learner) and the seed's 0.12°
+    assert!(lines.contains(&"| actor-critic on the GP model | 1 | 0 | — | 1 learner seed | — | 0.150 |"), "{readme}");
+    assert!(readme.contains("Seed 000 reports 0.12° after one iteration"));
     // run facts: wall time and fingerprint from the state files, timings from the metrics
     assert!(
         lines.contains(&"| `gpc@success_walk,ep` | gpc_train | 2.50 | `0000000000000000` | 2026-12-14T20:00:00Z |"),
@@ -344,7 +345,6 @@ fn every_section_appears_with_tables_from_its_inputs() {
             "stairs_slow_walk.svg",
             "stairs_walk.svg",
             "stepping_gp_surface.svg",
-            "stepping_learning_curve.svg",
             "stepping_per_step.svg",
             "supervisor_completion.svg",
             "supervisor_stairs.svg",

@@ -197,10 +197,13 @@ pub fn load(wired: &[Wired], params_of: &dyn Fn(&str) -> Option<serde_json::Valu
                     let (col, task) =
                         if has(&df, "roll_deg") { ("roll_deg", Task::Stepping) } else { ("speed_m_s", Task::Walking) };
                     let iteration = params.as_ref().and_then(|p| p.get("iteration")).and_then(|v| v.as_i64());
+                    let param = |k: &str| params.as_ref().and_then(|p| p.get(k)).cloned();
                     inp.sections.push(SectionsTable {
                         stage: w.stage.clone(),
                         task,
                         iteration,
+                        policy_kind: param("policy_kind").and_then(|v| v.as_str().map(str::to_string)),
+                        disturbed: param("disturbed").and_then(|v| v.as_bool()),
                         k: ints(&df, "k", path)?,
                         value: data::column_f64(&df, col, path)?,
                     });

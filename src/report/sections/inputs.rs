@@ -98,6 +98,9 @@ pub struct SectionsTable {
     pub stage: String,
     pub task: Task,
     pub iteration: Option<i64>,
+    /// The evaluation's `policy_kind` and `disturbed` parameters, when known.
+    pub policy_kind: Option<String>,
+    pub disturbed: Option<bool>,
     pub k: Vec<i64>,
     pub value: Vec<f64>,
 }

@@ -325,6 +325,8 @@ pub(crate) mod tests {
             stage: "e0".into(),
             task: Task::Stepping,
             iteration: Some(0),
+            policy_kind: None,
+            disturbed: None,
             k: vec![1, 2, 1, 2],
             value: vec![1.0, 2.0, 1.5, 2.5],
         });
@@ -332,6 +334,8 @@ pub(crate) mod tests {
             stage: "e1".into(),
             task: Task::Stepping,
             iteration: Some(1),
+            policy_kind: None,
+            disturbed: None,
             k: vec![1, 2, 1, 2],
             value: vec![0.1, 0.2, 0.15, 0.25],
         });
