@@ -1,6 +1,8 @@
 //! Summaries the figures and tables are drawn from: reliability bins
 //! (calibration), grid cells over two variables (success regions), and
-//! per-step mean and spread (seed 000 Fig. 13). Each is deterministic:
+//! per-step mean and spread (seed 000 Fig. 13); and the intervals and
+//! paired test of the supervisor evaluation (Wilson score interval, Student t
+//! interval of a mean, exact McNemar / sign test). Each is deterministic:
 //! inputs are visited in order and results come out sorted.
 
 /// One bin of a reliability diagram.
@@ -197,9 +199,124 @@ pub fn per_step(k: &[i64], v: &[f64]) -> Vec<StepStat> {
         .collect()
 }
 
+/// z of a two-sided 95 % normal interval.
+pub const Z95: f64 = 1.959963984540054;
+
+/// The Wilson score interval for `k` successes in `n` trials at normal
+/// quantile `z`: (p̂ + z²/2n ± z √(p̂(1−p̂)/n + z²/4n²)) / (1 + z²/n).
+/// (NaN, NaN) for n = 0.
+pub fn wilson(k: usize, n: usize, z: f64) -> (f64, f64) {
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let (k, n) = (k as f64, n as f64);
+    let z2 = z * z;
+    let centre = (k + z2 / 2.0) / (n + z2);
+    let half = z / (n + z2) * (k * (n - k) / n + z2 / 4.0).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// The 0.975 quantile of Student's t with `df` degrees of freedom: a table
+/// for df ≤ 30 (3 decimals), the Cornish–Fisher expansion beyond (error < 1e-4).
+pub fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    match df {
+        0 => f64::NAN,
+        1..=30 => T[df - 1],
+        _ => {
+            let (z, v) = (Z95, df as f64);
+            let (z3, z5, z7) = (z.powi(3), z.powi(5), z.powi(7));
+            z + (z3 + z) / (4.0 * v)
+                + (5.0 * z5 + 16.0 * z3 + 3.0 * z) / (96.0 * v * v)
+                + (3.0 * z7 + 19.0 * z5 + 17.0 * z3 - 15.0 * z) / (384.0 * v * v * v)
+        }
+    }
+}
+
+/// Mean and its 95 % Student t interval, mean ± t(0.975, n−1)·s/√n (s the
+/// sample standard deviation); the interval is (mean, mean) for one value
+/// and NaN for none.
+pub fn mean_ci95(v: &[f64]) -> (f64, f64, f64) {
+    let (m, s) = mean_std(v);
+    if v.len() < 2 {
+        return (m, m, m);
+    }
+    let half = t975(v.len() - 1) * s / (v.len() as f64).sqrt();
+    (m, m - half, m + half)
+}
+
+/// The exact two-sided binomial test of b against c discordant pairs with
+/// p = 1/2 (McNemar's exact test, or the sign test): min(1, 2·P(X ≤ min(b, c)))
+/// for X ~ Binomial(b + c, 1/2); 1 when there are no discordant pairs.
+pub fn mcnemar_exact(b: usize, c: usize) -> f64 {
+    let n = b + c;
+    if n == 0 {
+        return 1.0;
+    }
+    let ln_half_n = n as f64 * 0.5f64.ln();
+    // ln C(n, i), built up term by term.
+    let mut ln_c = 0.0;
+    let mut tail = 0.0;
+    for i in 0..=b.min(c) {
+        if i > 0 {
+            ln_c += ((n - i + 1) as f64).ln() - (i as f64).ln();
+        }
+        tail += (ln_c + ln_half_n).exp();
+    }
+    (2.0 * tail).min(1.0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wilson_interval_against_closed_forms() {
+        // k = 0: [0, z²/(n + z²)]; k = n: [n/(n + z²), 1].
+        let z2 = Z95 * Z95;
+        let (lo, hi) = wilson(0, 10, Z95);
+        assert_eq!(lo, 0.0);
+        assert!((hi - z2 / (10.0 + z2)).abs() < 1e-12 && (hi - 0.277_53).abs() < 1e-5, "{hi}");
+        let (lo, hi) = wilson(10, 10, Z95);
+        assert!((lo - 10.0 / (10.0 + z2)).abs() < 1e-12 && hi == 1.0, "{lo}");
+        // k = n/2: symmetric about 1/2, half-width z√(n + z²)/(2(n + z²)).
+        let (lo, hi) = wilson(50, 100, Z95);
+        let half = Z95 * (100.0 + z2).sqrt() / (2.0 * (100.0 + z2));
+        assert!((lo - (0.5 - half)).abs() < 1e-12 && (hi - (0.5 + half)).abs() < 1e-12);
+        // A textbook value (Newcombe 1998, 81/263): 0.2553 – 0.3662.
+        let (lo, hi) = wilson(81, 263, Z95);
+        assert!((lo - 0.2553).abs() < 1e-4 && (hi - 0.3662).abs() < 1e-4, "{lo} {hi}");
+        assert!(wilson(0, 0, Z95).0.is_nan());
+    }
+
+    #[test]
+    fn t_quantiles_and_the_mean_interval() {
+        assert_eq!(t975(1), 12.706);
+        assert!((t975(30) - 2.042).abs() < 1e-3 && (t975(31) - 2.0395).abs() < 1e-4, "{}", t975(31));
+        assert!((t975(120) - 1.9799).abs() < 1e-4 && (t975(100_000) - Z95).abs() < 1e-4);
+        // 1, 2, 3: mean 2, s = 1, half-width t(2) / √3.
+        let (m, lo, hi) = mean_ci95(&[1.0, 2.0, 3.0]);
+        assert_eq!(m, 2.0);
+        assert!((hi - m - 4.303 / 3f64.sqrt()).abs() < 1e-12 && (m - lo - (hi - m)).abs() < 1e-12);
+        assert_eq!(mean_ci95(&[4.0]), (4.0, 4.0, 4.0));
+    }
+
+    #[test]
+    fn exact_mcnemar_by_hand() {
+        // 0 against 6: 2 · 2⁻⁶; 1 against 9: 2 · (1 + 10) / 2¹⁰; 10 against 10: P(X ≤ 10) > 1/2, capped at 1.
+        assert!((mcnemar_exact(0, 6) - 0.03125).abs() < 1e-15);
+        assert!((mcnemar_exact(9, 1) - 22.0 / 1024.0).abs() < 1e-15);
+        assert_eq!(mcnemar_exact(10, 10), 1.0);
+        assert_eq!(mcnemar_exact(0, 0), 1.0);
+        // 2 against 8: 2 · (1 + 10 + 45) / 1024.
+        assert!((mcnemar_exact(2, 8) - 112.0 / 1024.0).abs() < 1e-13);
+        // Large counts stay finite: 400 against 600 is far below 1e-9.
+        let p = mcnemar_exact(400, 600);
+        assert!(p > 0.0 && p < 1e-9, "{p}");
+    }
 
     #[test]
     fn reliability_bins_by_hand() {
