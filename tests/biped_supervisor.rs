@@ -1,5 +1,6 @@
 //! The supervisor's logic with hand-written classifiers (thresholds on the
-//! stair height), independent of the GP classifiers.
+//! stair height), independent of the GP classifiers; any number of
+//! controllers; and the oracle on short courses.
 
 use std::sync::Arc;
 
@@ -74,6 +75,40 @@ fn the_supervisor_picks_high_step_before_a_high_stair_and_walk_after() {
     let walk = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Single(0));
     assert_eq!(walk.switches, 0);
     assert_eq!(walk.choices[1] + walk.choices[2], 0);
+    assert_eq!(walk.choices.len(), 3);
+}
+
+/// A gait file with four controllers (a copy of the high step added as a
+/// fourth, lowest-priority one): choices and classifier sets have four entries,
+/// and a rule that trusts only the fourth makes the supervisor use it.
+#[test]
+fn the_supervisor_works_with_four_controllers() {
+    let mut set = GaitSet::builtin();
+    let mut tall = set.gaits[2].clone();
+    tall.name = "tall_step".into();
+    set.gaits.push(tall);
+    let gaits = Arc::new(set);
+    let all = vec![
+        ("a.json".to_string(), HeightRule::boxed("success_walk", 0.05)),
+        ("b.json".to_string(), HeightRule::boxed("success_slow_walk", 0.05)),
+        ("c.json".to_string(), HeightRule::boxed("success_high_step", 0.05)),
+        ("d.json".to_string(), HeightRule::boxed("success_tall_step", 1.0)),
+    ];
+    let mut p = classifier_policies(all, &gaits).unwrap();
+    assert_eq!(p.len(), 1);
+    let three = vec![("a.json".to_string(), HeightRule::boxed("success_walk", 0.05))];
+    let e = classifier_policies(three, &gaits).err().unwrap().to_string();
+    assert!(e.contains("success_tall_step"), "{e}");
+
+    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
+    let cc = CourseConfig { horizon_s: 8.0, ..CourseConfig::default() };
+    let reference = Reference::build(&gaits, &dc);
+    let start = start_stance(&gaits, &dc).unwrap();
+    let course = Terrain::with_stairs(vec![Stair { x: 2.0, h: 0.15 }]);
+    let sup = run_course(&gaits, &reference, &dc, &cc, &course, &start, &p.remove(0).1);
+    assert_eq!(sup.choices.len(), 4);
+    // Before the 15 cm stair only the fourth is predicted to succeed.
+    assert!(sup.choices[3] > 0 && sup.choices[1] == 0 && sup.choices[2] == 0, "{sup:?}");
 }
 
 #[test]
@@ -99,34 +134,41 @@ fn classifier_sets_are_grouped_by_method_and_checked() {
     assert!(e.contains("x.json") && e.contains("success_run"), "{e}");
 }
 
-/// The oracle against single controllers on a few random courses (slow:
-/// `cargo test --release --test biped_supervisor -- --ignored --nocapture`).
+/// The oracle (a greedy one-stair look-ahead) against the walk on two short
+/// courses at CI size (a few seconds): a 3 cm stair then a 15 cm one. The
+/// walk fails every stair above ≈ 12 cm, so it stops at the second; the
+/// oracle, which tries each controller on the next stair before choosing,
+/// climbs both. More courses, random ones:
+/// `COURSES=20 cargo test --release --test biped_supervisor oracle -- --nocapture`.
 #[test]
-#[ignore]
-fn oracle_climbs_at_least_as_far_as_the_walk_alone() {
+fn the_oracle_climbs_a_stair_the_walk_cannot() {
     use gaitlab::sim::biped::supervisor::random_course;
     use gaitlab::stages::supervisor_eval::evaluate;
     let gaits = Arc::new(GaitSet::builtin());
-    let dc = DatasetConfig::default();
-    let cc = CourseConfig { stairs: 4, horizon_s: 25.0, ..CourseConfig::default() };
+    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
+    let cc = CourseConfig { stairs: 2, horizon_s: 12.0, ..CourseConfig::default() };
     let reference = Reference::build(&gaits, &dc);
     let start = start_stance(&gaits, &dc).unwrap();
-    let n: usize = std::env::var("COURSES").ok().and_then(|s| s.parse().ok()).unwrap_or(4);
-    let courses: Vec<Terrain> = (0..n).map(|c| random_course(&cc, 100 + c as u64)).collect();
+    let mut courses = vec![
+        Terrain::with_stairs(vec![Stair { x: 1.5, h: 0.03 }, Stair { x: 4.0, h: 0.15 }]),
+        Terrain::with_stairs(vec![Stair { x: 2.5, h: 0.03 }, Stair { x: 4.5, h: 0.15 }]),
+    ];
+    let n: usize = std::env::var("COURSES").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    courses.extend((0..n).map(|c| random_course(&cc, 100 + c as u64)));
     let policies: Vec<(String, Policy)> = vec![
         ("walk".into(), Policy::Single(0)),
-        ("slow_walk".into(), Policy::Single(1)),
-        ("high_step".into(), Policy::Single(2)),
         ("rule".into(), Policy::Classifiers(rules())),
         ("oracle".into(), Policy::Oracle),
     ];
     let res = evaluate(&gaits, &reference, &dc, &cc, &start, &courses, &policies, &|| {});
     for ((name, _), r) in policies.iter().zip(&res) {
-        let stairs: usize = r.iter().map(|c| c.stairs_climbed).sum();
-        let done = r.iter().filter(|c| c.completed).count();
-        let falls = r.iter().filter(|c| c.fell).count();
-        eprintln!("{name}: stairs {stairs}/{} completed {done}/{n} falls {falls}", n * cc.stairs);
+        let stairs: Vec<usize> = r.iter().map(|c| c.stairs_climbed).collect();
+        eprintln!("{name}: stairs climbed per course {stairs:?}");
     }
-    let total = |i: usize| res[i].iter().map(|c| c.stairs_climbed).sum::<usize>();
-    assert!(total(4) >= total(0), "oracle {} < walk {}", total(4), total(0));
+    let (walk, oracle) = (&res[0], &res[2]);
+    for c in 0..2 {
+        assert_eq!(walk[c].stairs_climbed, 1, "course {c}: walk {:?}", walk[c]);
+        assert!(oracle[c].completed && oracle[c].stairs_climbed == 2, "course {c}: oracle {:?}", oracle[c]);
+        assert!(oracle[c].choices[2] > 0, "course {c}: the oracle never chose the high step: {:?}", oracle[c]);
+    }
 }

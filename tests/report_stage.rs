@@ -319,10 +319,11 @@ fn every_section_appears_with_tables_from_its_inputs() {
     assert!(
         lines.contains(&"| walk | EP | 400 | 400 | -250.50 | 0.500 | 0.0800 | 0.800 | 3.000 | 20 | 0.9100 ± 0.0200 |")
     );
-    // supervisor: the courses table, in the policies' order (walk: 2 × 5 + (2+3+4+0+1+2+3+4) = 29 stairs over 10 courses)
-    let i = lines.iter().position(|l| l.starts_with("| policy |")).unwrap();
-    assert_eq!(lines[i + 2], "| walk | 10 | 0.200 | 2.90 | 8 |");
-    assert_eq!(lines[i + 7], "| oracle | 10 | 0.700 | 4.40 | 3 |");
+    // supervisor: the courses table, in the policies' order (walk: 2 × 5 + (2+3+4+0+1+2+3+4) = 29 stairs over 10
+    // courses; 2 of 10 completed: Wilson [0.057, 0.510])
+    let i = lines.iter().position(|l| l.starts_with("| policy | courses |")).unwrap();
+    assert_eq!(lines[i + 2], "| walk | 10 | 0.200 [0.057, 0.510] | — | 2.90 [1.71, 4.09] | 8 |");
+    assert_eq!(lines[i + 7], "| oracle | 10 | 0.700 [0.397, 0.892] | — | 4.40 [3.63, 5.17] | 3 |");
     // stepping learning curve beside the seed's 0.12°
     assert!(lines.contains(&"| 1 | 1 | 0.150 ± 0.030 | 0 | 0.12° |"));
     // run facts: wall time and fingerprint from the state files, timings from the metrics

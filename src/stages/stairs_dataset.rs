@@ -1,7 +1,8 @@
 //! Stage `stairs_dataset`: the labelled extended states of seed §4.
 //!
 //! Stances × distances × heights extended states, each simulated with every
-//! controller (definitions of stance, extended state and success in
+//! controller of the gait file (input `gaits`: any number of controllers,
+//! one `success_<name>` label each; definitions of stance, extended state and success in
 //! [`crate::sim::biped::dataset`]). Rows are split into `shards` contiguous
 //! blocks written hive-style (`data/shard=K/part-0.parquet`); shard K is a
 //! function of (base seed, K) alone: the stance pool is a deterministic
@@ -89,8 +90,7 @@ pub struct Prepared {
 }
 
 impl Prepared {
-    pub fn new(p: &StairsParams, base_seed: u64) -> Prepared {
-        let gaits = Arc::new(GaitSet::builtin());
+    pub fn new(p: &StairsParams, base_seed: u64, gaits: Arc<GaitSet>) -> Prepared {
         let cfg = p.config();
         let sources = ds::sample_sources(&gaits, &cfg);
         let reference = Reference::from_normal(&sources.normal);
@@ -195,7 +195,7 @@ impl Stage for StairsDataset {
         "Bip7 stair dataset (seed §4): extended states at right touchdown, labelled per controller (climbed and stable)";
     type Params = StairsParams;
     fn inputs() -> Vec<InputDecl> {
-        vec![]
+        vec![InputDecl::one("gaits", "the gait file (TOML, e.g. pipelines/gaits.toml through a `source` stage)")]
     }
     fn outputs(_: &StairsParams) -> Vec<OutputDecl> {
         vec![OutputDecl::dataset(
@@ -249,7 +249,7 @@ impl Stage for StairsDataset {
     /// a function of the base seed) is recomputed, then the shard's rows.
     fn run_shard(p: &StairsParams, ctx: &StageCtx, k: usize, n: usize) -> anyhow::Result<Metrics> {
         let wall = std::time::Instant::now();
-        let prep = prepared(p, ctx.seed);
+        let prep = prepared(p, ctx.seed, ctx.input("gaits")?)?;
         anyhow::ensure!(
             prep.stances.len() == p.stances,
             "stairs_dataset: only {} stances could be sampled, `stances` = {} asked (raise `sample_s` or lower `stances`)",
@@ -282,20 +282,20 @@ impl Stage for StairsDataset {
             std::fs::rename(&from, out.join(format!("shard={k}")))
                 .with_context(|| format!("moving shard {k} from {}", from.display()))?;
         }
-        Ok(totals(&parts.iter().map(|s| s.metrics.clone()).collect::<Vec<_>>()))
+        let gaits = GaitSet::load(ctx.input("gaits")?)?;
+        Ok(totals(&parts.iter().map(|s| s.metrics.clone()).collect::<Vec<_>>(), &gaits))
     }
     fn run(p: &StairsParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         // The engine calls `run` only when `shards` gives 1: that shard is the table.
         let m = Self::run_shard(p, ctx, 0, 1)?;
-        Ok(totals(&[m]))
+        Ok(totals(&[m], &GaitSet::load(ctx.input("gaits")?)?))
     }
 }
 
 /// The stage's metrics from its shards' counts.
-fn totals(shards: &[Metrics]) -> Metrics {
+fn totals(shards: &[Metrics], gaits: &GaitSet) -> Metrics {
     let sum = |key: &str| shards.iter().map(|s| s.get(key).copied().unwrap_or(0.0)).sum::<f64>();
     let rows = sum("rows");
-    let gaits = GaitSet::builtin();
     let mut m = Metrics::new();
     m.insert("rows".into(), rows);
     m.insert("episodes".into(), rows * gaits.gaits.len() as f64);
@@ -312,18 +312,20 @@ fn totals(shards: &[Metrics]) -> Metrics {
     m
 }
 
-/// The preparation of the last (params, seed) asked for: shards run in one
-/// process (the local executor) share it instead of each recomputing it.
-fn prepared(p: &StairsParams, seed: u64) -> Arc<Prepared> {
-    static LAST: std::sync::Mutex<Option<(String, Arc<Prepared>)>> = std::sync::Mutex::new(None);
+/// The preparation of the last (params, seed, gait file) asked for: shards
+/// run in one process (the local executor) share it instead of each
+/// recomputing it.
+fn prepared(p: &StairsParams, seed: u64, gait_file: &std::path::Path) -> anyhow::Result<Arc<Prepared>> {
+    static LAST: std::sync::Mutex<Option<(String, GaitSet, Arc<Prepared>)>> = std::sync::Mutex::new(None);
+    let gaits = GaitSet::load(gait_file)?;
     let key = format!("{seed}:{}", serde_json::to_string(p).unwrap_or_default());
     let mut last = LAST.lock().unwrap_or_else(|e| e.into_inner());
     match &*last {
-        Some((k, prep)) if *k == key => prep.clone(),
+        Some((k, g, prep)) if *k == key && *g == gaits => Ok(prep.clone()),
         _ => {
-            let prep = Arc::new(Prepared::new(p, seed));
-            *last = Some((key, prep.clone()));
-            prep
+            let prep = Arc::new(Prepared::new(p, seed, Arc::new(gaits.clone())));
+            *last = Some((key, gaits, prep.clone()));
+            Ok(prep)
         }
     }
 }

@@ -1,10 +1,39 @@
 //! Stage `supervisor_eval`: seeded random stair courses run under each
 //! single controller, the supervisor with the EP classifiers, the supervisor
-//! with the Laplace classifiers, and an oracle that simulates ahead (seed
-//! §2.2 and §5: "the biped was able to climb over stairs as planned").
+//! with the Laplace classifiers, and the oracle (seed §2.2 and §5: "the
+//! biped was able to climb over stairs as planned").
 //!
-//! The classifiers come from `gpc_train` model files (input `models`, a
-//! list); [`load_classifier`] is the one place that reads them.
+//! The controllers are those of the gait file (input `gaits`, the same file
+//! `stairs_dataset` labels with), any number of them, in the file's order,
+//! which is the supervisor's priority order. The classifiers come from
+//! `gpc_train` model files (input `models`, a list): one per controller and
+//! method, their label `success_<controller>`; [`load_classifier`] is the one
+//! place that reads them. Decision rule, oracle and the touchdowns at which a
+//! supervisor asks: [`crate::sim::biped::supervisor`].
+//!
+//! Metrics, per policy `<p>` (each controller by name, each classifier
+//! method, `oracle`), with 95 % intervals as `ci95_lo_<metric>` and
+//! `ci95_hi_<metric>`:
+//! - `completion_rate_<p>`: courses completed (the hip `finish_margin_m`
+//!   past the last edge), Wilson score interval;
+//! - `prefix_completion_k<k>_<p>` for k in 1, 2, 4, 8 (those ≤ `stairs`):
+//!   the course's first k stairs completed (the hip `finish_margin_m` past
+//!   the k-th edge at a touchdown; the later stairs are still on the course,
+//!   so this approximates a k-stair course), Wilson;
+//! - `stair_success_rate_<p>`: stairs climbed / stairs attempted, pooled over
+//!   courses (a course that ends before its last stair attempted one more
+//!   than it climbed); Wilson, which treats stairs as independent trials
+//!   (they are not quite: stairs of one course share its state);
+//! - `mean_stairs_<p>`: stairs climbed per course, Student t interval
+//!   mean ± t(0.975, n−1)·s/√n, clipped to [0, `stairs`];
+//! - `falls_<p>`: courses that ended in a fall; `courses_<p>`: courses run.
+//!
+//! For every pair of classifier methods `<a>`, `<b>` (e.g. `ep`, `laplace`),
+//! compared course by course: `paired_<a>_<b>_courses_differ` (stairs
+//! climbed or completion differ), `paired_<a>_<b>_completed_only_<a>` and
+//! `…_only_<b>` with `paired_<a>_<b>_mcnemar_p` (exact McNemar test on
+//! completion), and `paired_<a>_<b>_more_stairs_<a>`, `…_<b>` with
+//! `paired_<a>_<b>_sign_p` (exact sign test on stairs climbed).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -15,6 +44,7 @@ use rayon::prelude::*;
 use super::params::ParamError;
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
+use crate::report::stats::{mcnemar_exact, mean_ci95, wilson, Z95};
 use crate::seed::derive_seed;
 use crate::sim::biped::dataset::{self as ds, DatasetConfig, Reference, Stance};
 use crate::sim::biped::supervisor::{random_course, run_course, Bound, Classifier, CourseConfig, CourseResult, Policy};
@@ -84,8 +114,61 @@ impl Classifier for GpClassifier {
 
 pub struct SupervisorEval;
 
-/// Policy names, in the order they are reported.
-pub const POLICIES: [&str; 6] = ["walk", "slow_walk", "high_step", "ep", "laplace", "oracle"];
+/// Course lengths whose completion is reported (the first k stairs of each course).
+pub const PREFIXES: [usize; 4] = [1, 2, 4, 8];
+
+/// Inserts `name` with its 95 % interval as `ci95_lo_<name>`, `ci95_hi_<name>`.
+fn with_ci(m: &mut Metrics, name: String, (v, lo, hi): (f64, f64, f64)) {
+    m.insert(format!("ci95_lo_{name}"), lo);
+    m.insert(format!("ci95_hi_{name}"), hi);
+    m.insert(name, v);
+}
+
+fn rate(k: usize, n: usize) -> (f64, f64, f64) {
+    let (lo, hi) = wilson(k, n, Z95);
+    (k as f64 / n.max(1) as f64, lo, hi)
+}
+
+/// One policy's metrics over its courses (see the module doc); `stairs` per course.
+pub fn policy_metrics(name: &str, res: &[CourseResult], stairs: usize) -> Metrics {
+    let mut m = Metrics::new();
+    let n = res.len();
+    with_ci(&mut m, format!("completion_rate_{name}"), rate(res.iter().filter(|r| r.completed).count(), n));
+    for k in PREFIXES.iter().copied().filter(|&k| k <= stairs) {
+        let done = res.iter().filter(|r| r.stairs_completed >= k).count();
+        with_ci(&mut m, format!("prefix_completion_k{k}_{name}"), rate(done, n));
+    }
+    let climbed: usize = res.iter().map(|r| r.stairs_climbed.min(stairs)).sum();
+    let attempted: usize = res.iter().map(|r| (r.stairs_climbed + 1).min(stairs)).sum();
+    with_ci(&mut m, format!("stair_success_rate_{name}"), rate(climbed, attempted));
+    let per: Vec<f64> = res.iter().map(|r| r.stairs_climbed as f64).collect();
+    let (mean, lo, hi) = mean_ci95(&per);
+    with_ci(&mut m, format!("mean_stairs_{name}"), (mean, lo.max(0.0), hi.min(stairs as f64)));
+    m.insert(format!("falls_{name}"), res.iter().filter(|r| r.fell).count() as f64);
+    m.insert(format!("courses_{name}"), n as f64);
+    m
+}
+
+/// Policies `a` and `b` compared course by course (same courses, same order).
+pub fn paired_metrics(a: &str, b: &str, ra: &[CourseResult], rb: &[CourseResult]) -> Metrics {
+    let mut m = Metrics::new();
+    let pre = format!("paired_{a}_{b}");
+    let pairs = || ra.iter().zip(rb);
+    let differ = pairs().filter(|(x, y)| x.stairs_climbed != y.stairs_climbed || x.completed != y.completed).count();
+    let only_a = pairs().filter(|(x, y)| x.completed && !y.completed).count();
+    let only_b = pairs().filter(|(x, y)| !x.completed && y.completed).count();
+    let more_a = pairs().filter(|(x, y)| x.stairs_climbed > y.stairs_climbed).count();
+    let more_b = pairs().filter(|(x, y)| x.stairs_climbed < y.stairs_climbed).count();
+    m.insert(format!("{pre}_courses"), ra.len().min(rb.len()) as f64);
+    m.insert(format!("{pre}_courses_differ"), differ as f64);
+    m.insert(format!("{pre}_completed_only_{a}"), only_a as f64);
+    m.insert(format!("{pre}_completed_only_{b}"), only_b as f64);
+    m.insert(format!("{pre}_mcnemar_p"), mcnemar_exact(only_a, only_b));
+    m.insert(format!("{pre}_more_stairs_{a}"), more_a as f64);
+    m.insert(format!("{pre}_more_stairs_{b}"), more_b as f64);
+    m.insert(format!("{pre}_sign_p"), mcnemar_exact(more_a, more_b));
+    m
+}
 
 /// Groups loaded classifiers by method into one bound set per method, in gait order.
 pub fn classifier_policies(
@@ -192,14 +275,21 @@ pub fn start_stance(gaits: &Arc<GaitSet>, dc: &DatasetConfig) -> anyhow::Result<
 
 impl Stage for SupervisorEval {
     const KIND: &'static str = "supervisor_eval";
-    const VERSION: u32 = 3;
+    const VERSION: u32 = 4;
     const DOC: &'static str =
-        "random stair courses under single controllers, the EP and Laplace supervisors and an oracle (seed §2.2); \
-         the supervisors ask their classifiers at touchdowns like the dataset's stances (stair ahead within the \
-         training grid, not mid-climb) and otherwise keep the current controller";
+        "random stair courses under each controller of the gait file, a supervisor per classifier method and an \
+         oracle (seed §2.2). Supervisor rule, at touchdowns like the dataset's stances (stair ahead within the \
+         training grid, not mid-climb; elsewhere it keeps the current controller): the first controller in the gait \
+         file's order with p > threshold, else the most probable. Oracle: a greedy one-stair look-ahead (each \
+         controller in order simulated through the next stair with the dataset's trial; the first that succeeds, \
+         else the one that stays up longest), not an upper bound. Reports completion (8 stairs and the first 1, 2, \
+         4 stairs), per-stair success and mean stairs with 95 % intervals, and paired EP/Laplace tests";
     type Params = SupervisorParams;
     fn inputs() -> Vec<InputDecl> {
-        vec![InputDecl::many("models", "gpc_train model files (JSON), one per controller label and method")]
+        vec![
+            InputDecl::one("gaits", "the gait file (TOML, e.g. pipelines/gaits.toml through a `source` stage)"),
+            InputDecl::many("models", "gpc_train model files (JSON), one per controller label and method"),
+        ]
     }
     fn outputs(_: &SupervisorParams) -> Vec<OutputDecl> {
         vec![OutputDecl::dataset("courses", "courses.parquet", "one row per course and policy")]
@@ -239,7 +329,7 @@ impl Stage for SupervisorEval {
         Ok(())
     }
     fn run(p: &SupervisorParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
-        let gaits = Arc::new(GaitSet::builtin());
+        let gaits = Arc::new(GaitSet::load(ctx.input("gaits")?)?);
         let (dc, cc) = p.configs();
         let mut models = Vec::new();
         for path in ctx.input_list("models") {
@@ -263,15 +353,19 @@ impl Stage for SupervisorEval {
         let mut m = Metrics::new();
         let mut table = CourseTable::default();
         for ((name, _), res) in policies.iter().zip(&results) {
-            let n = res.len().max(1) as f64;
-            m.insert(format!("completion_rate_{name}"), res.iter().filter(|r| r.completed).count() as f64 / n);
-            m.insert(format!("mean_stairs_{name}"), res.iter().map(|r| r.stairs_climbed as f64).sum::<f64>() / n);
-            m.insert(format!("falls_{name}"), res.iter().filter(|r| r.fell).count() as f64);
+            m.extend(policy_metrics(name, res, p.stairs));
             for (c, r) in res.iter().enumerate() {
                 table.push(c, name, &courses[c], r);
             }
         }
-        let table = table.into_table();
+        let ng = gaits.gaits.len();
+        let methods = ng..policies.len() - 1;
+        for i in methods.clone() {
+            for j in (i + 1)..methods.end {
+                m.extend(paired_metrics(&policies[i].0, &policies[j].0, &results[i], &results[j]));
+            }
+        }
+        let table = table.into_table(&gaits);
         data::write_parquet(ctx.output("courses")?, &table, &ctx.file_meta()).context("writing the course results")?;
         Ok(m)
     }
@@ -284,12 +378,14 @@ struct CourseTable {
     policy: Vec<String>,
     stairs: Vec<String>,
     climbed: Vec<i64>,
+    stairs_completed: Vec<i64>,
     completed: Vec<bool>,
     fell: Vec<bool>,
     time_s: Vec<f64>,
     distance_m: Vec<f64>,
     switches: Vec<i64>,
-    choices: [Vec<i64>; 3],
+    /// Per gait, gait order.
+    choices: Vec<Vec<i64>>,
 }
 
 impl CourseTable {
@@ -298,31 +394,36 @@ impl CourseTable {
         self.policy.push(policy.to_string());
         self.stairs.push(course.stairs.iter().map(|s| format!("{:.3}@{:.3}", s.h, s.x)).collect::<Vec<_>>().join(" "));
         self.climbed.push(r.stairs_climbed as i64);
+        self.stairs_completed.push(r.stairs_completed as i64);
         self.completed.push(r.completed);
         self.fell.push(r.fell);
         self.time_s.push(r.time_s);
         self.distance_m.push(r.distance_m);
         self.switches.push(r.switches as i64);
-        for g in 0..3 {
-            self.choices[g].push(r.choices[g] as i64);
+        self.choices.resize(self.choices.len().max(r.choices.len()), Vec::new());
+        for (g, &n) in r.choices.iter().enumerate() {
+            self.choices[g].push(n as i64);
         }
     }
 
-    fn into_table(self) -> Table {
-        let [w, s, h] = self.choices;
-        Table::new()
+    fn into_table(self, gaits: &GaitSet) -> Table {
+        let mut choices = self.choices;
+        choices.resize(gaits.gaits.len(), Vec::new());
+        let mut t = Table::new()
             .i64("meta_course", "", self.course)
             .str("policy", self.policy)
             .str("meta_stairs", self.stairs)
             .i64("stairs_climbed", "stairs", self.climbed)
+            .i64("stairs_completed", "stairs", self.stairs_completed)
             .bool("completed", self.completed)
             .bool("fell", self.fell)
             .f64("time_s", "s", self.time_s)
             .f64("distance_m", "m", self.distance_m)
-            .i64("switches", "touchdowns", self.switches)
-            .i64("touchdowns_walk", "touchdowns", w)
-            .i64("touchdowns_slow_walk", "touchdowns", s)
-            .i64("touchdowns_high_step", "touchdowns", h)
+            .i64("switches", "touchdowns", self.switches);
+        for (g, c) in gaits.gaits.iter().zip(choices) {
+            t = t.i64(&format!("touchdowns_{}", g.name), "touchdowns", c);
+        }
+        t
     }
 }
 
@@ -336,11 +437,67 @@ mod tests {
         assert!(e.contains("models/gpc_walk_ep.json"), "{e}");
     }
 
+    fn course(climbed: usize, completed_stairs: usize, completed: bool, fell: bool) -> CourseResult {
+        CourseResult {
+            stairs_climbed: climbed,
+            stairs_completed: completed_stairs,
+            completed,
+            fell,
+            time_s: 1.0,
+            distance_m: 1.0,
+            switches: 0,
+            choices: vec![1, 0, 0, 0],
+        }
+    }
+
     #[test]
-    fn policies_are_reported_in_priority_order() {
-        assert_eq!(POLICIES, ["walk", "slow_walk", "high_step", "ep", "laplace", "oracle"]);
-        let g = GaitSet::builtin();
-        let names: Vec<&str> = g.gaits.iter().map(|g| g.name.as_str()).collect();
-        assert_eq!(&POLICIES[..3], names.as_slice());
+    fn policy_metrics_count_attempts_prefixes_and_intervals() {
+        // Four 4-stair courses: all 4 (completed), 2 then a fall, 0 (fell at the first), 4 climbed but fell before the finish.
+        let res = [
+            course(4, 4, true, false),
+            course(2, 2, false, true),
+            course(0, 0, false, true),
+            course(4, 3, false, true),
+        ];
+        let m = policy_metrics("tall_step", &res, 4);
+        assert_eq!(m["completion_rate_tall_step"], 0.25);
+        assert_eq!((m["ci95_lo_completion_rate_tall_step"], m["ci95_hi_completion_rate_tall_step"]), {
+            let (lo, hi) = wilson(1, 4, Z95);
+            (lo, hi)
+        });
+        // Attempts: 4 + 3 + 1 + 4 = 12, climbed 10.
+        assert!((m["stair_success_rate_tall_step"] - 10.0 / 12.0).abs() < 1e-12);
+        assert_eq!(m["mean_stairs_tall_step"], 2.5);
+        assert!(m["ci95_lo_mean_stairs_tall_step"] < 2.5 && m["ci95_hi_mean_stairs_tall_step"] > 2.5);
+        assert_eq!(m["prefix_completion_k1_tall_step"], 0.75);
+        assert_eq!(m["prefix_completion_k2_tall_step"], 0.75);
+        assert_eq!(m["prefix_completion_k4_tall_step"], 0.25);
+        assert!(!m.contains_key("prefix_completion_k8_tall_step"));
+        assert_eq!(m["falls_tall_step"], 3.0);
+    }
+
+    #[test]
+    fn paired_metrics_compare_course_by_course() {
+        let a = [
+            course(4, 4, true, false),
+            course(1, 1, false, true),
+            course(2, 2, false, true),
+            course(3, 3, false, true),
+        ];
+        let b = [
+            course(4, 4, true, false),
+            course(1, 1, false, true),
+            course(4, 4, true, false),
+            course(0, 0, false, true),
+        ];
+        let m = paired_metrics("ep", "laplace", &a, &b);
+        assert_eq!(m["paired_ep_laplace_courses_differ"], 2.0);
+        assert_eq!(
+            (m["paired_ep_laplace_completed_only_ep"], m["paired_ep_laplace_completed_only_laplace"]),
+            (0.0, 1.0)
+        );
+        assert_eq!(m["paired_ep_laplace_mcnemar_p"], 1.0);
+        assert_eq!((m["paired_ep_laplace_more_stairs_ep"], m["paired_ep_laplace_more_stairs_laplace"]), (1.0, 1.0));
+        assert_eq!(m["paired_ep_laplace_sign_p"], 1.0);
     }
 }

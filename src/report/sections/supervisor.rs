@@ -1,25 +1,35 @@
-//! The supervisor: each policy's completion rate, stairs climbed and falls.
+//! The supervisor: each policy's completion rate (8-stair courses and their
+//! first 1, 2, 4 stairs), per-stair success and mean stairs climbed, with 95 %
+//! intervals, falls, and the EP and Laplace supervisors compared course by
+//! course.
 
 use std::collections::BTreeMap;
 
 use super::super::markdown::{count, fixed, MdTable};
 use super::super::plot::{self, BarChart};
+use super::super::stats::{mean_ci95, wilson, Z95};
 use super::super::ReportError;
-use super::{display, method_display, Builder, MetricsKind, POLICIES};
+use super::{display, method_display, Builder, MetricsKind};
+
+/// A value with its 95 % interval (the interval may be missing).
+type Est = (f64, Option<f64>, Option<f64>);
 
 /// One row of the supervisor table.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 struct PolicyRow {
     policy: String,
     courses: Option<f64>,
-    completion: Option<f64>,
-    stairs: Option<f64>,
+    completion: Option<Est>,
+    stair_success: Option<Est>,
+    stairs: Option<Est>,
+    /// Completion of the first k stairs, by k.
+    prefix: BTreeMap<usize, Est>,
     falls: Option<f64>,
 }
 
 impl PolicyRow {
     fn new(policy: &str) -> Self {
-        PolicyRow { policy: policy.into(), courses: None, completion: None, stairs: None, falls: None }
+        PolicyRow { policy: policy.into(), ..Default::default() }
     }
 }
 
@@ -31,38 +41,101 @@ fn policy_display(p: &str) -> String {
     }
 }
 
+/// The seed's controllers in order, then any other controller, then the
+/// supervisors (EP, Laplace), then the oracle.
 fn policy_rank(p: &str) -> (usize, String) {
-    (POLICIES.iter().position(|s| *s == p).unwrap_or(POLICIES.len()), p.to_string())
+    let r = match p {
+        "walk" => 0,
+        "slow_walk" => 1,
+        "high_step" => 2,
+        "ep" => 4,
+        "laplace" => 5,
+        "oracle" => 6,
+        _ => 3,
+    };
+    (r, p.to_string())
+}
+
+/// `0.500 [0.300, 0.700]`; the value alone when the interval is missing.
+fn with_ci(e: Option<Est>, d: usize) -> String {
+    match e {
+        Some((v, Some(lo), Some(hi))) if lo.is_finite() && hi.is_finite() => {
+            format!("{} [{}, {}]", fixed(Some(v), d), fixed(Some(lo), d), fixed(Some(hi), d))
+        }
+        Some((v, _, _)) => fixed(Some(v), d),
+        None => fixed(None, d),
+    }
+}
+
+fn est(m: &BTreeMap<String, f64>, name: &str) -> Option<Est> {
+    let v = *m.get(name)?;
+    Some((v, m.get(&format!("ci95_lo_{name}")).copied(), m.get(&format!("ci95_hi_{name}")).copied()))
+}
+
+/// The course-by-course comparison of two supervisors, as one sentence.
+fn paired_line(m: &BTreeMap<String, f64>, a: &str, b: &str) -> Option<String> {
+    let pre = format!("paired_{a}_{b}");
+    let g = |k: &str| m.get(&format!("{pre}_{k}")).copied();
+    let n = g("courses")?;
+    let (da, db) = (policy_display(a), policy_display(b));
+    let mut first = da.clone();
+    if let Some(c) = first.get_mut(0..1) {
+        c.make_ascii_uppercase();
+    }
+    Some(format!(
+        "{first} against {db}, course by course on the same {n} courses: they differ (stairs climbed or completion) on \
+         {} courses. Completed by {da} only: {}, by {db} only: {} (exact McNemar test, two-sided p = {}). More \
+         stairs with {da}: {} courses, with {db}: {} (exact sign test, p = {}).",
+        count(g("courses_differ")),
+        count(g(&format!("completed_only_{a}"))),
+        count(g(&format!("completed_only_{b}"))),
+        fixed(g("mcnemar_p"), 3),
+        count(g(&format!("more_stairs_{a}"))),
+        count(g(&format!("more_stairs_{b}"))),
+        fixed(g("sign_p"), 3),
+        n = count(Some(n)),
+    ))
 }
 
 pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     let mut rows: BTreeMap<(usize, String), PolicyRow> = BTreeMap::new();
+    let mut paired = Vec::new();
     for m in b.metrics_of(MetricsKind::Supervisor) {
-        for (k, v) in &m.metrics {
+        let m = &m.metrics;
+        for k in m.keys() {
             if let Some(p) = k.strip_prefix("completion_rate_") {
                 let r = rows.entry(policy_rank(p)).or_insert_with(|| PolicyRow::new(p));
-                r.completion = Some(*v);
-                r.stairs = m.metrics.get(&format!("mean_stairs_{p}")).copied();
-                r.falls = m.metrics.get(&format!("falls_{p}")).copied();
+                r.completion = est(m, k);
+                r.stair_success = est(m, &format!("stair_success_rate_{p}"));
+                r.stairs = est(m, &format!("mean_stairs_{p}"));
+                r.falls = m.get(&format!("falls_{p}")).copied();
+                r.courses = m.get(&format!("courses_{p}")).copied();
+                for kk in [1usize, 2, 4, 8] {
+                    if let Some(e) = est(m, &format!("prefix_completion_k{kk}_{p}")) {
+                        r.prefix.insert(kk, e);
+                    }
+                }
             }
         }
+        paired.extend(paired_line(m, "ep", "laplace"));
     }
     for c in &b.inputs.courses {
-        let mut by: BTreeMap<(usize, String), (usize, usize, f64, usize)> = BTreeMap::new();
+        let mut by: BTreeMap<(usize, String), (usize, usize, Vec<f64>, usize)> = BTreeMap::new();
         for i in 0..c.policy.len() {
             let e = by.entry(policy_rank(&c.policy[i])).or_default();
             e.0 += 1;
             e.1 += c.completed[i] as usize;
-            e.2 += c.stairs_climbed[i];
+            e.2.push(c.stairs_climbed[i]);
             e.3 += c.fell[i] as usize;
         }
         for (k, (n, done, stairs, falls)) in by {
             let r = rows.entry(k.clone()).or_insert_with(|| PolicyRow::new(&k.1));
-            let n_f = n as f64;
-            r.courses = Some(n_f);
+            r.courses = r.courses.or(Some(n as f64));
             // the stage's own metrics take precedence; the table fills what they lack
-            r.completion = r.completion.or(Some(done as f64 / n_f));
-            r.stairs = r.stairs.or(Some(stairs / n_f));
+            let (lo, hi) = wilson(done, n, Z95);
+            r.completion = r.completion.or(Some((done as f64 / n as f64, Some(lo), Some(hi))));
+            let (mean, lo, hi) = mean_ci95(&stairs);
+            r.stairs = r.stairs.or(Some((mean, Some(lo.max(0.0)), Some(hi))));
             r.falls = r.falls.or(Some(falls as f64));
         }
     }
@@ -71,28 +144,74 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     }
     b.section("Supervisor");
     b.para(
-        "Each policy on the same random stair courses: a single controller throughout, the supervisor choosing \
-         a controller at every touchdown with the EP or Laplace classifiers, and the oracle (which knows every \
-         outcome).",
+        "Each policy on the same random stair courses: a single controller throughout; the supervisor, which at \
+         every touchdown like the dataset's stances (the next stair within the classifiers' training grid, not \
+         mid-climb; elsewhere it keeps its controller) takes the first controller in priority order whose \
+         classifier (EP or Laplace) predicts success with p > 0.5, else the most probable one; and the oracle. \
+         The oracle is a greedy one-stair look-ahead, not an upper bound: at every touchdown it simulates each \
+         controller in priority order through the next stair with the dataset's trial (5 s, success = the stair \
+         climbed, then a touchdown close to that controller's stable gait) and stops at the first that succeeds \
+         (else it takes the one that stays up longest); it does not look past the next stair.",
+    );
+    b.para(
+        "Intervals are 95 %: Wilson score intervals for the rates, mean ± t(0.975, n−1)·s/√n for mean stairs (clipped to the possible range). \
+         Per-stair success is stairs climbed over stairs attempted, pooled over courses (a course that ends \
+         before its last stair attempted one more stair than it climbed); its interval treats stairs as \
+         independent trials, which they are not quite.",
     );
     let rows: Vec<PolicyRow> = rows.into_values().collect();
-    let mut t = MdTable::new(&["policy", "courses", "completion rate", "mean stairs climbed", "falls"]);
+    let mut t = MdTable::new(&[
+        "policy",
+        "courses",
+        "completion rate [95 % CI]",
+        "per-stair success [95 % CI]",
+        "mean stairs climbed [95 % CI]",
+        "falls",
+    ]);
     for r in &rows {
         t.push(vec![
             policy_display(&r.policy),
             count(r.courses),
-            fixed(r.completion, 3),
-            fixed(r.stairs, 2),
+            with_ci(r.completion, 3),
+            with_ci(r.stair_success, 3),
+            with_ci(r.stairs, 2),
             count(r.falls),
         ]);
     }
     b.table(&t);
+    let ks: Vec<usize> = {
+        let mut ks: Vec<usize> = rows.iter().flat_map(|r| r.prefix.keys().copied()).collect();
+        ks.sort();
+        ks.dedup();
+        ks
+    };
+    if !ks.is_empty() {
+        b.para(
+            "Completion of the first k stairs of each course (the hip `finish_margin_m`, 1 m by default, past the k-th edge at a touchdown, \
+             before any fall), with Wilson 95 % intervals. These are prefixes of the same courses, not separate \
+             k-stair courses: the stairs after the k-th are still ahead and can change the supervisor's choices \
+             before it.",
+        );
+        let mut header = vec!["policy".to_string()];
+        header.extend(ks.iter().map(|k| format!("{k} stair{}", if *k == 1 { "" } else { "s" })));
+        let mut t = MdTable::new(&header);
+        for r in &rows {
+            let mut row = vec![policy_display(&r.policy)];
+            row.extend(ks.iter().map(|k| with_ci(r.prefix.get(k).copied(), 3)));
+            t.push(row);
+        }
+        b.table(&t);
+    }
+    for line in &paired {
+        b.para(line);
+    }
     let cats: Vec<String> = rows.iter().map(|r| policy_display(&r.policy)).collect();
+    let value = |e: Option<Est>| e.map_or(f64::NAN, |e| e.0);
     let completion = BarChart {
         title: "supervisor: completion rate per policy".into(),
         y_label: "fraction of courses completed".into(),
         categories: cats.clone(),
-        series: vec![("completion rate".into(), rows.iter().map(|r| r.completion.unwrap_or(f64::NAN)).collect())],
+        series: vec![("completion rate".into(), rows.iter().map(|r| value(r.completion)).collect())],
         y_range: Some((0.0, 1.0)),
     };
     b.figure("supervisor_completion.svg", "completion rate per policy", plot::bar_svg(&completion)?);
@@ -100,7 +219,7 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
         title: "supervisor: stairs climbed per policy".into(),
         y_label: "mean stairs climbed per course".into(),
         categories: cats,
-        series: vec![("mean stairs".into(), rows.iter().map(|r| r.stairs.unwrap_or(f64::NAN)).collect())],
+        series: vec![("mean stairs".into(), rows.iter().map(|r| value(r.stairs)).collect())],
         y_range: None,
     };
     b.figure("supervisor_stairs.svg", "stairs climbed per policy", plot::bar_svg(&stairs)?);
@@ -114,24 +233,62 @@ mod tests {
     #[test]
     fn supervisor_table_from_metrics_in_policy_order() {
         let mut kv = vec![];
-        for (i, p) in ["oracle", "walk", "ep"].iter().enumerate() {
+        for (i, p) in ["oracle", "walk", "ep", "tall_step"].iter().enumerate() {
             kv.push((format!("completion_rate_{p}"), 0.25 * (i + 1) as f64));
             kv.push((format!("mean_stairs_{p}"), 1.5 + i as f64));
             kv.push((format!("falls_{p}"), 3.0 - i as f64));
         }
+        kv.push(("ci95_lo_completion_rate_ep".into(), 0.5));
+        kv.push(("ci95_hi_completion_rate_ep".into(), 0.9));
+        kv.push(("stair_success_rate_ep".into(), 0.8));
+        kv.push(("courses_ep".into(), 10.0));
+        kv.push(("prefix_completion_k1_ep".into(), 0.95));
+        kv.push(("prefix_completion_k2_walk".into(), 0.6));
         let m = StageMetrics { stage: "sup".into(), metrics: kv.into_iter().collect(), params: None };
         let r = build(&Inputs { metrics: vec![m], ..Default::default() }, &Options::default()).unwrap();
         let l = lines_of(&r.markdown);
-        let i = l.iter().position(|x| x.starts_with("| policy |")).unwrap();
+        let i = l.iter().position(|x| x.starts_with("| policy | courses |")).unwrap();
         assert_eq!(
-            &l[i + 2..i + 5],
+            &l[i + 2..i + 6],
             &[
-                "| walk | — | 0.500 | 2.50 | 2 |",
-                "| supervisor (EP) | — | 0.750 | 3.50 | 1 |",
-                "| oracle | — | 0.250 | 1.50 | 3 |"
+                "| walk | — | 0.500 | — | 2.50 | 2 |",
+                "| tall step | — | 1.000 | — | 4.50 | 0 |",
+                "| supervisor (EP) | 10 | 0.750 [0.500, 0.900] | 0.800 | 3.50 | 1 |",
+                "| oracle | — | 0.250 | — | 1.50 | 3 |"
             ]
         );
+        let i = l.iter().position(|x| x.starts_with("| policy | 1 stair |")).unwrap();
+        assert_eq!(l[i], "| policy | 1 stair | 2 stairs |");
+        assert!(l.contains(&"| supervisor (EP) | 0.950 | — |"), "{l:?}");
+        assert!(r.markdown.contains("greedy one-stair look-ahead, not an upper bound"));
         assert_eq!(r.figures.keys().collect::<Vec<_>>(), ["supervisor_completion.svg", "supervisor_stairs.svg"]);
+    }
+
+    #[test]
+    fn the_paired_comparison_is_one_sentence() {
+        let kv = [
+            ("completion_rate_ep", 0.1),
+            ("completion_rate_laplace", 0.2),
+            ("paired_ep_laplace_courses", 20.0),
+            ("paired_ep_laplace_courses_differ", 7.0),
+            ("paired_ep_laplace_completed_only_ep", 0.0),
+            ("paired_ep_laplace_completed_only_laplace", 2.0),
+            ("paired_ep_laplace_mcnemar_p", 0.5),
+            ("paired_ep_laplace_more_stairs_ep", 3.0),
+            ("paired_ep_laplace_more_stairs_laplace", 4.0),
+            ("paired_ep_laplace_sign_p", 1.0),
+        ];
+        let m = sm("sup", &kv);
+        let r = build(&Inputs { metrics: vec![m], ..Default::default() }, &Options::default()).unwrap();
+        assert!(
+            r.markdown.contains(
+                "Supervisor (EP) against supervisor (Laplace), course by course on the same 20 courses: they differ \
+                 (stairs climbed or completion) on 7 courses. Completed by supervisor (EP) only: 0, by supervisor \
+                 (Laplace) only: 2 (exact McNemar test, two-sided p = 0.500)."
+            ),
+            "{}",
+            r.markdown
+        );
     }
 
     #[test]
@@ -145,7 +302,8 @@ mod tests {
         };
         let r = build(&Inputs { courses: vec![c], ..Default::default() }, &Options::default()).unwrap();
         let l = lines_of(&r.markdown);
-        assert!(l.contains(&"| walk | 2 | 0.000 | 0.50 | 2 |"));
-        assert!(l.contains(&"| supervisor (EP) | 2 | 0.500 | 3.50 | 1 |"));
+        // Wilson 0/2: [0, z²/(2 + z²)] = [0, 0.658]; 1/2: [0.095, 0.905]; 3, 4: 3.50 ± 12.706·0.7071/√2, clipped at 0.
+        assert!(l.contains(&"| walk | 2 | 0.000 [0.000, 0.658] | — | 0.50 [0.00, 6.85] | 2 |"), "{l:?}");
+        assert!(l.contains(&"| supervisor (EP) | 2 | 0.500 [0.095, 0.905] | — | 3.50 [0.00, 9.85] | 1 |"), "{l:?}");
     }
 }

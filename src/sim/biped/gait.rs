@@ -57,7 +57,10 @@ struct GaitFile {
     gait: Vec<Gait>,
 }
 
-/// The gait file shipped with the crate (`pipelines/gaits.toml`).
+/// The gait file shipped with the crate (`pipelines/gaits.toml`), compiled in
+/// for tests and tools. The stages `stairs_dataset` and `supervisor_eval`
+/// read the gait file as an input instead (see [`GaitSet::load`]), so that
+/// editing it makes exactly their outputs stale.
 pub const GAITS_TOML: &str = include_str!("../../../pipelines/gaits.toml");
 
 /// The controllers, in priority order (walk, slow walk, high step).
@@ -71,7 +74,21 @@ impl GaitSet {
     pub fn parse(text: &str, origin: &str) -> Result<GaitSet, BipedError> {
         let f: GaitFile = toml::from_str(text)
             .map_err(|e| BipedError::GaitFile { path: origin.to_string(), message: e.to_string() })?;
-        for g in &f.gait {
+        let bad = |message: String| BipedError::GaitFile { path: origin.to_string(), message };
+        if f.gait.is_empty() {
+            return Err(bad("no [[gait]] tables: at least one controller is needed".into()));
+        }
+        for (i, g) in f.gait.iter().enumerate() {
+            if g.name.is_empty() || g.name.contains(|c: char| !(c.is_ascii_alphanumeric() || c == '_')) {
+                return Err(bad(format!(
+                    "gait {}: name `{}` must be non-empty snake_case (letters, digits, `_`): it names columns",
+                    i + 1,
+                    g.name
+                )));
+            }
+            if f.gait[..i].iter().any(|h| h.name == g.name) {
+                return Err(bad(format!("gait `{}` is defined twice", g.name)));
+            }
             if !(g.dt > 0.0 && g.dt.is_finite()) {
                 return Err(BipedError::GaitFile {
                     path: origin.to_string(),
@@ -80,6 +97,14 @@ impl GaitSet {
             }
         }
         Ok(GaitSet { gaits: f.gait })
+    }
+
+    /// Reads and parses a gait file; errors name the file.
+    pub fn load(path: &std::path::Path) -> Result<GaitSet, BipedError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| BipedError::GaitFile { path: origin.clone(), message: format!("cannot read it: {e}") })?;
+        GaitSet::parse(&text, &origin)
     }
 
     /// The built-in gaits.
@@ -189,6 +214,21 @@ mod tests {
         let bad = GAITS_TOML.replace("dt = 0.258", "dt = -0.1");
         let e = GaitSet::parse(&bad, "g.toml").unwrap_err().to_string();
         assert!(e.contains("walk") && e.contains("dt"), "{e}");
+    }
+
+    #[test]
+    fn gait_files_need_distinct_usable_names_and_load_names_the_file() {
+        let e = GaitSet::parse("", "g.toml").unwrap_err().to_string();
+        assert!(e.contains("g.toml"), "{e}");
+        let twice = format!("{GAITS_TOML}\n{}", &GAITS_TOML[GAITS_TOML.find("\n[[gait]]\n").unwrap()..]);
+        let e = GaitSet::parse(&twice, "g.toml").unwrap_err().to_string();
+        assert!(e.contains("`walk` is defined twice"), "{e}");
+        let e = GaitSet::parse(&GAITS_TOML.replace("name = \"walk\"", "name = \"a walk\""), "g.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a walk"), "{e}");
+        let e = GaitSet::load(std::path::Path::new("no/such/gaits.toml")).unwrap_err().to_string();
+        assert!(e.contains("no/such/gaits.toml"), "{e}");
     }
 
     #[test]

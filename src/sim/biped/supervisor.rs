@@ -1,15 +1,27 @@
 //! The supervisor of seed §2.2: at every touchdown it picks the controller
-//! for the next steps. Policies: one controller alone; classifiers (the
-//! seed's rule: priority walk > slow walk > high step among controllers
-//! predicted to succeed, p > `threshold` (0.5), else the most probable); and an oracle
-//! that clones the episode, simulates each controller ahead with the
-//! dataset's success test and takes the first by priority that succeeds.
+//! for the next steps. It works with any number N ≥ 1 of controllers: those of
+//! the gait set, in the gait file's order, which is the priority order.
+//!
+//! Policies:
+//! - `Single(g)`: controller g throughout.
+//! - `Classifiers`: one classifier per controller; at a queried touchdown the
+//!   choice is the first controller in priority order whose classifier gives
+//!   p > `threshold` (the seed's rule, 0.5; with the seed's three controllers:
+//!   walk > slow walk > high step), else the controller with the highest p
+//!   (ties to the higher priority). At touchdowns that are not queried (see
+//!   [`course_state`]) the current controller carries on.
+//! - `Oracle`: a greedy one-stair look-ahead, not an upper bound. At every
+//!   touchdown it clones the episode, runs each controller in priority order
+//!   with the dataset's trial (the next stair only, its horizon, its success
+//!   test: the stair climbed, then a stable touchdown), and takes the first
+//!   that succeeds, stopping there; when none succeeds, the one that stays up
+//!   longest. It knows nothing about the stairs after the next one, so a
+//!   choice that succeeds on this stair may leave the biped badly placed for
+//!   the following one.
 //!
 //! Left touchdowns are mirrored to right ones before asking a classifier
 //! (seed §4: the gaits are symmetric). When no stair lies ahead, a far, low
 //! stair (`no_stair_distance_m`, `no_stair_height_m`) stands in for it.
-//! Classifiers are asked only at touchdowns like the dataset's stances
-//! (see [`course_state`]); in between, the current controller carries on.
 
 use std::sync::Arc;
 
@@ -81,8 +93,9 @@ pub fn choose(p: &[f64], threshold: f64) -> usize {
     best
 }
 
-/// How the controller is chosen at each touchdown.
+/// How the controller is chosen at each touchdown (see the module doc).
 pub enum Policy {
+    /// One controller (gait index) throughout.
     Single(usize),
     /// One bound classifier per gait, in gait (priority) order.
     Classifiers(Vec<Bound>),
@@ -139,18 +152,25 @@ pub fn random_course(cfg: &CourseConfig, seed: u64) -> Terrain {
 }
 
 /// Result of one course under one policy.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CourseResult {
-    /// Stairs whose edge the hip passed by the climb margin.
+    /// Stairs whose edge the hip passed by the climb margin (at the end of the run).
     pub stairs_climbed: usize,
+    /// Leading stairs k completed as a course of their own: the largest k such
+    /// that at some touchdown before a fall the hip was `finish_margin_m` past
+    /// the k-th edge (the course's first k stairs, with the rest of the course
+    /// still ahead: an approximation of a k-stair course, since what lies
+    /// beyond stair k can change the supervisor's choices before it).
+    /// Equals `stairs` exactly when `completed`.
+    pub stairs_completed: usize,
     pub completed: bool,
     pub fell: bool,
     pub time_s: f64,
     pub distance_m: f64,
     /// Touchdowns at which the controller changed.
     pub switches: usize,
-    /// Touchdowns spent choosing each controller.
-    pub choices: [usize; 3],
+    /// Touchdowns spent choosing each controller (one entry per gait, gait order).
+    pub choices: Vec<usize>,
 }
 
 /// The extended state at a touchdown on a course (mirrored to the right
@@ -225,13 +245,14 @@ pub fn run_course(
     let td0 = Touchdown { time_s: 0.0, side: Side::Right, body: start.body, ground_y: 0.0 };
     let g0 = decide(&ep, &td0, policy, reference, dc, cc);
     ep.switch_gait(g0);
-    let mut choices = [0usize; 3];
-    choices[g0.min(2)] += 1;
+    let mut choices = vec![0usize; gaits.gaits.len()];
+    choices[g0] += 1;
     let mut switches = 0;
     let x0 = ep.hip().0;
     let finish = terrain.stairs.last().map_or(0.0, |s| s.x) + cc.finish_margin_m;
     let mut fell = false;
     let mut completed = false;
+    let mut stairs_completed = 0;
     while ep.time < cc.horizon_s - 1e-9 {
         match ep.step() {
             StepEvent::Fall(_) => {
@@ -239,7 +260,13 @@ pub fn run_course(
                 break;
             }
             StepEvent::Touchdown(side) => {
-                if ep.hip().0 > finish {
+                let hip_x = ep.hip().0;
+                while stairs_completed < terrain.stairs.len()
+                    && hip_x > terrain.stairs[stairs_completed].x + cc.finish_margin_m
+                {
+                    stairs_completed += 1;
+                }
+                if hip_x > finish {
                     completed = true;
                     break;
                 }
@@ -252,7 +279,7 @@ pub fn run_course(
                     switches += 1;
                     ep.switch_gait(g);
                 }
-                choices[g.min(2)] += 1;
+                choices[g] += 1;
             }
             StepEvent::None => {}
         }
@@ -260,6 +287,7 @@ pub fn run_course(
     let hip_x = ep.hip().0;
     CourseResult {
         stairs_climbed: terrain.stairs.iter().filter(|s| hip_x > s.x + dc.climb_margin_m).count(),
+        stairs_completed,
         completed,
         fell,
         time_s: ep.time,
