@@ -12,14 +12,7 @@ use gaitlab::sim::stepping::SteppingConfig;
 fn actor_critic_learns_the_closed_form_action_on_a_linear_model() {
     let (a, b, c) = (0.3, 0.3, -0.055);
     let theta_d = SteppingConfig::default().theta_d;
-    let model = LinearGaussian {
-        features: vec!["roll_rad".into(), "u_rad".into()],
-        targets: vec!["next_roll_rad".into()],
-        a: vec![vec![a, b]],
-        c: vec![c],
-        noise_var: vec![(0.05f64.to_radians()).powi(2)],
-    };
-    let starts: Vec<Vec<f64>> = (0..50).map(|i| vec![(-6.5 + 3.0 * i as f64 / 49.0).to_radians()]).collect();
+    let (model, starts) = linear_env_parts();
     let env = ModelEnv::new(
         &model,
         Task::Stepping,

@@ -113,17 +113,7 @@ impl Stage for ModelFreeTrain {
         if p.transitions == 0 || p.sections == 0 || p.grid == Some(0) {
             return err("transitions", "transitions, sections and grid must be at least 1".into());
         }
-        if let Some(g) = p.gamma {
-            if !(0.0..1.0).contains(&g) {
-                return err("gamma", format!("gamma must be in [0, 1), got {g}"));
-            }
-        }
-        for (k, v) in [("alpha", p.alpha), ("beta", p.beta.unwrap_or(1.0)), ("sigma_max", p.sigma_max)] {
-            if !(v > 0.0 && v.is_finite()) {
-                return err(k, format!("{k} must be a finite number > 0, got {v}"));
-            }
-        }
-        Ok(())
+        super::rl_train::check_learning_rates(p.gamma, p.alpha, p.beta, p.sigma_max)
     }
     fn run(p: &ModelFreeParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         let init = ctx.input_opt("init").map(|path| read_policy(path, p.task)).transpose()?;

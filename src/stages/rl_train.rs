@@ -58,6 +58,27 @@ crate::stage_params! {
 
 pub struct RlTrain;
 
+/// γ ∈ [0, 1); α, β, σ_max finite and > 0 (shared with `model_free_train`).
+pub(crate) fn check_learning_rates(
+    gamma: Option<f64>,
+    alpha: f64,
+    beta: Option<f64>,
+    sigma_max: f64,
+) -> Result<(), super::params::ParamError> {
+    let err = |k: &str, m: String| Err(super::params::ParamError { key: Some(k.into()), message: m });
+    if let Some(g) = gamma {
+        if !(0.0..1.0).contains(&g) {
+            return err("gamma", format!("gamma must be in [0, 1), got {g}"));
+        }
+    }
+    for (k, v) in [("alpha", alpha), ("beta", beta.unwrap_or(1.0)), ("sigma_max", sigma_max)] {
+        if !(v > 0.0 && v.is_finite()) {
+            return err(k, format!("{k} must be a finite number > 0, got {v}"));
+        }
+    }
+    Ok(())
+}
+
 /// The transitions tables as training sees them: start states (rows without
 /// a fall, policy-state order), the actions, and the number of rows.
 pub(crate) struct TrainingData {
@@ -170,16 +191,7 @@ impl Stage for RlTrain {
     }
     fn check(p: &RlTrainParams) -> Result<(), super::params::ParamError> {
         let err = |k: &str, m: String| Err(super::params::ParamError { key: Some(k.into()), message: m });
-        if let Some(g) = p.gamma {
-            if !(0.0..1.0).contains(&g) {
-                return err("gamma", format!("gamma must be in [0, 1), got {g}"));
-            }
-        }
-        for (k, v) in [("alpha", p.alpha), ("beta", p.beta.unwrap_or(1.0)), ("sigma_max", p.sigma_max)] {
-            if !(v > 0.0 && v.is_finite()) {
-                return err(k, format!("{k} must be a finite number > 0, got {v}"));
-            }
-        }
+        check_learning_rates(p.gamma, p.alpha, p.beta, p.sigma_max)?;
         if p.episodes == 0 || p.sections == 0 || p.grid == Some(0) {
             return err("episodes", "episodes, sections and grid must be at least 1".into());
         }
