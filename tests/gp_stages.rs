@@ -60,7 +60,7 @@ fn split_then_gpc_train_predicts_held_out_rows() {
     let m = split::Split::run(&sp, &c).unwrap();
     assert_eq!((m["train_rows"], m["test_rows"]), (80.0, 40.0));
     let tr = data::read_table(&d.join("train.parquet")).unwrap();
-    assert_eq!(tr.get_column_names().len(), 6, "split keeps every column and adds none");
+    assert_eq!(tr.width(), 6, "split keeps every column and adds none");
 
     for method in ["laplace", "ep"] {
         let gp: gpc_train::GpcParams =
@@ -218,7 +218,7 @@ fn a_grouped_split_keeps_every_group_on_one_side() {
     let c = ctx(d, "split", &[("data", vec![src.clone()])], &[("train", "train.parquet"), ("test", "test.parquet")]);
     let groups_of = |file: &str| -> std::collections::BTreeSet<i64> {
         let df = data::read_table(&d.join(file)).unwrap();
-        df.column("meta_stance").unwrap().i64().unwrap().into_no_null_iter().collect()
+        df.integers("meta_stance").unwrap().into_iter().map(|v| v.unwrap() as i64).collect()
     };
     for seed in [1, 2, 3] {
         let sp: split::SplitParams = params(&format!("train = 75\ngroup = \"meta_stance\"\nseed = {seed}"));

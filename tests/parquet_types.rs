@@ -15,7 +15,7 @@ use arrow_array::{
     Int32Array, Int64Array, Int8Array, ListArray, RecordBatch, StringArray, StructArray, UInt16Array, UInt32Array,
     UInt64Array, UInt8Array,
 };
-use arrow_schema::{Field, Schema};
+use arrow_schema::{DataType, Field, Schema};
 use gaitlab::data::{self, DataError};
 use parquet::arrow::arrow_writer::ArrowWriterOptions;
 use parquet::arrow::ArrowWriter;
@@ -108,11 +108,16 @@ fn every_numeric_type_reads_as_label_feature_and_target() {
         }
         // every column is numeric (features by default, booleans aside, are chosen from these)
         assert_eq!(data::numeric_columns(&df).len(), 2 * TYPES.len());
-        // columns keep their place; 8- and 16-bit integers read as i32
-        let names: Vec<String> = df.get_column_names().iter().map(|s| s.to_string()).collect();
-        assert_eq!(names[0..4], ["label_int8", "x_int8", "label_int16", "x_int16"]);
-        for (t, want) in [("int8", "i32"), ("uint16", "i32"), ("uint32", "u32"), ("float32", "f32"), ("bool", "bool")] {
-            assert_eq!(df.column(&format!("x_{t}")).unwrap().dtype().to_string(), want, "{t}");
+        // columns keep their place and their type
+        assert_eq!(df.column_names()[0..4], ["label_int8", "x_int8", "label_int16", "x_int16"]);
+        for (t, want) in [
+            ("int8", DataType::Int8),
+            ("uint16", DataType::UInt16),
+            ("uint32", DataType::UInt32),
+            ("float32", DataType::Float32),
+            ("bool", DataType::Boolean),
+        ] {
+            assert_eq!(df.dtype(&format!("x_{t}")), Some(&want), "{t}");
         }
     }
 }
@@ -181,10 +186,10 @@ fn unusable_columns_are_named_with_their_type() {
     assert!(matches!(e, DataError::WrongType { .. }));
     assert_eq!(e.to_string(), format!("{}: column `name` is str, expected a numeric column", p.display()));
     let e = data::column_f64(&df, "steps", &p).unwrap_err().to_string();
-    assert_eq!(e, format!("{}: column `steps` is list[i32], expected a numeric column", p.display()));
+    assert_eq!(e, format!("{}: column `steps` is list[i8], expected a numeric column", p.display()));
     assert_eq!(data::numeric_columns(&df), ["x"]);
 
-    // types polars cannot hold in this build: the whole table is refused, naming the column
+    // types no stage can use: the whole table is refused, naming the column
     let dec = Decimal128Array::from(vec![Some(125), None]).with_precision_and_scale(10, 2).unwrap();
     let st = StructArray::from(vec![(
         Arc::new(Field::new("a", arrow_schema::DataType::Int64, true)),
@@ -283,10 +288,16 @@ fn pipeline_trains_on_small_integer_labels_and_features() {
     let train = data::read_table(&dir.path().join("datasets/split/train.parquet")).unwrap();
     let test = data::read_table(&dir.path().join("datasets/split/test.parquet")).unwrap();
     assert_eq!((train.height(), test.height()), (28, 12));
-    assert_eq!(train.get_column_names().len(), 8);
-    let types = [("label_i8", "i64"), ("f_u8", "i64"), ("f_f32", "f64"), ("label_bool", "bool"), ("name", "str")];
-    for (c, want) in types.into_iter().chain([("group", "str")]) {
-        assert_eq!(train.column(c).unwrap().dtype().to_string(), want, "{c}");
+    assert_eq!(train.width(), 8);
+    let types = [
+        ("label_i8", DataType::Int64),
+        ("f_u8", DataType::Int64),
+        ("f_f32", DataType::Float64),
+        ("label_bool", DataType::Boolean),
+        ("name", DataType::Utf8),
+    ];
+    for (c, want) in types.into_iter().chain([("group", DataType::Utf8)]) {
+        assert_eq!(train.dtype(c), Some(&want), "{c}");
     }
     let p = Path::new("train");
     let l = data::column_f64(&train, "label_i8", p).unwrap();

@@ -1,8 +1,7 @@
-//! Parquet in and out. Writing uses arrow + parquet (zstd, file-level
-//! key-value metadata, per-column units); reading uses polars, after arrow-rs
-//! has read the file's schema to declare 8- and 16-bit integers as `i32`
-//! (see [`read_table`]). Files open
-//! unchanged in pyarrow, DuckDB and polars. Large tables may be written as
+//! Parquet in and out, with arrow-rs and parquet. Writing: zstd, file-level
+//! key-value metadata, per-column units. Reading: [`read_table`] into a
+//! [`Frame`] (named Arrow columns, typed accessors). Files open
+//! unchanged in pyarrow, pandas, DuckDB and polars. Large tables may be written as
 //! hive-style partitions `dir/shard=K/part-0.parquet`; [`read_table`] reads
 //! either form.
 
@@ -11,13 +10,15 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow_array::{ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray};
+use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray};
 use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
-use polars::prelude::{DataFrame, ParquetReader, SerReader};
+
+mod frame;
+pub use frame::{is_float, is_integer, is_number, is_string, type_name, Frame};
 
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
@@ -212,52 +213,81 @@ pub fn table_files(path: &Path) -> Result<Vec<PathBuf>, DataError> {
     Ok(files.into_iter().map(|(_, p)| p).collect())
 }
 
-/// Reads a Parquet file or a partitioned directory into one polars DataFrame.
+/// Reads a Parquet file or a partitioned directory into one [`Frame`], the
+/// files' rows in [`table_files`] order.
 ///
-/// Every numeric type pyarrow, pandas and polars write is read: booleans,
-/// 8- to 64-bit signed and unsigned integers, 32- and 64-bit floats. 8- and
-/// 16-bit integers come back as `i32` (this build of polars has no narrower
-/// integer type); dictionary columns (pandas categoricals) as their values.
-/// Strings, dates, times and lists read as polars reads them;
-/// a column of a type polars cannot hold here (struct, decimal, 16-bit float,
-/// map, …) is an error naming the file, the column and the type.
-pub fn read_table(path: &Path) -> Result<DataFrame, DataError> {
-    let mut out: Option<DataFrame> = None;
-    for f in table_files(path)? {
-        let df = read_file(&f)?;
-        out = Some(match out {
-            None => df,
-            Some(mut acc) => {
-                acc.vstack_mut(&df).map_err(|e| DataError::Io { path: f.clone(), message: e.to_string() })?;
-                acc
+/// Every numeric type pyarrow, pandas and polars write is read and keeps its
+/// type: booleans, 8- to 64-bit signed and unsigned integers, 32- and 64-bit
+/// floats; dictionary columns (pandas categoricals) are read as their values.
+/// Strings, binary, dates, times and lists are read as they are (a stage may
+/// copy them); a column of a type the stages cannot use (struct, decimal,
+/// 16-bit float, map, …) is an error naming the file, the column and the
+/// type. Every file of a partitioned table must have the same columns and types.
+pub fn read_table(path: &Path) -> Result<Frame, DataError> {
+    let files = table_files(path)?;
+    let mut parts: Vec<(PathBuf, Vec<Field>, Vec<RecordBatch>)> = Vec::with_capacity(files.len());
+    for f in files {
+        let (fields, batches) = read_file(&f)?;
+        if let Some((first, first_fields, _)) = parts.first() {
+            let shape = |fs: &[Field]| fs.iter().map(|f| (f.name().clone(), f.data_type().clone())).collect::<Vec<_>>();
+            if shape(first_fields) != shape(&fields) {
+                let show = |fs: &[Field]| {
+                    fs.iter()
+                        .map(|f| format!("{} {}", f.name(), frame::type_name(f.data_type())))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                };
+                return Err(DataError::Invalid {
+                    path: f.clone(),
+                    message: format!(
+                        "columns ({}) differ from those of {} ({}); every file of a table must have the same columns and types",
+                        show(&fields),
+                        first.display(),
+                        show(first_fields)
+                    ),
+                });
             }
+        }
+        parts.push((f, fields, batches));
+    }
+    let fields = parts.first().map(|p| p.1.clone()).unwrap_or_default();
+    let height = parts.iter().flat_map(|p| &p.2).map(|b| b.num_rows()).sum();
+    let mut columns = Vec::with_capacity(fields.len());
+    for (i, field) in fields.iter().enumerate() {
+        let chunks: Vec<&ArrayRef> = parts.iter().flat_map(|p| &p.2).map(|b| b.column(i)).collect();
+        columns.push(match chunks.as_slice() {
+            [] => arrow_array::new_empty_array(field.data_type()),
+            [one] => Arc::clone(one),
+            many => arrow_select::concat::concat(&many.iter().map(|a| a.as_ref()).collect::<Vec<&dyn Array>>())
+                .map_err(|e| DataError::Io { path: path.to_path_buf(), message: e.to_string() })?,
         });
     }
-    out.ok_or_else(|| DataError::Invalid { path: path.to_path_buf(), message: "empty table".into() })
+    Ok(Frame::new(fields.iter().map(|f| f.name().clone()).collect(), columns, height))
 }
 
 /// What [`read_file`] does with a column of an Arrow type.
 #[derive(Debug, Clone, PartialEq)]
 enum Readable {
-    /// polars reads it as it is.
+    /// Read as it is.
     AsIs,
-    /// polars reads it once declared as this type (same Parquet data).
+    /// Read as this type (a dictionary as its values: same Parquet data).
     As(DataType),
     /// Not readable here.
     No,
 }
 
-/// How a column of Arrow type `dt` is read. 8- and 16-bit integers are stored
-/// in Parquet as INT32, which polars decodes into an `i32` column when the
-/// file's Arrow schema says `Int32`.
+/// How a column of Arrow type `dt` is read.
 fn readable(dt: &DataType) -> Readable {
     use DataType as D;
     match dt {
-        D::Int8 | D::Int16 | D::UInt8 | D::UInt16 => Readable::As(D::Int32),
         D::Null
         | D::Boolean
+        | D::Int8
+        | D::Int16
         | D::Int32
         | D::Int64
+        | D::UInt8
+        | D::UInt16
         | D::UInt32
         | D::UInt64
         | D::Float32
@@ -293,17 +323,17 @@ fn readable(dt: &DataType) -> Readable {
     }
 }
 
-/// The Arrow schema polars should read `f` with: `None` when the file's own
-/// schema will do, else the file's schema with 8- and 16-bit integer columns
-/// declared `Int32`. Errors name a column whose type cannot be read.
-fn read_schema(f: &Path) -> Result<Option<Schema>, DataError> {
-    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+/// Reads one Parquet file: its Arrow fields (as read, see [`readable`]) and
+/// record batches. Errors name a column whose type cannot be read.
+fn read_file(f: &Path) -> Result<(Vec<Field>, Vec<RecordBatch>), DataError> {
+    use parquet::arrow::arrow_reader::{ArrowReaderOptions, ParquetRecordBatchReaderBuilder};
     let io = |e: &dyn std::fmt::Display| DataError::Io { path: f.to_path_buf(), message: e.to_string() };
-    let file = File::open(f).map_err(|e| io(&e))?;
-    // Only the footer is read: no page is decompressed, so any codec will do.
-    // A schema arrow-rs cannot derive is left to polars and its own message.
-    let Ok(builder) = ParquetRecordBatchReaderBuilder::try_new(file) else { return Ok(None) };
-    let schema = builder.schema();
+    let open = |options: ArrowReaderOptions| {
+        let file = File::open(f).map_err(|e| io(&e))?;
+        ParquetRecordBatchReaderBuilder::try_new_with_options(file, options).map_err(|e| io(&e))
+    };
+    let mut builder = open(ArrowReaderOptions::new())?;
+    let schema = builder.schema().clone();
     let mut changed = false;
     let mut fields = Vec::with_capacity(schema.fields().len());
     for field in schema.fields() {
@@ -325,91 +355,31 @@ fn read_schema(f: &Path) -> Result<Option<Schema>, DataError> {
             }
         }
     }
-    Ok(changed.then(|| Schema::new_with_metadata(fields, schema.metadata().clone())))
-}
-
-/// Reads one Parquet file with polars, 8- and 16-bit integers as `i32` (see [`read_table`]).
-fn read_file(f: &Path) -> Result<DataFrame, DataError> {
-    use polars::prelude::{KeyValueMetadata, ParquetMetadataContext};
-    let io = |e: &dyn std::fmt::Display| DataError::Io { path: f.to_path_buf(), message: e.to_string() };
-    let schema = read_schema(f)?;
-    let file = File::open(f).map_err(|e| io(&e))?;
-    let mut reader = ParquetReader::new(file);
-    if let Some(schema) = schema {
-        // polars takes its Arrow schema from the `ARROW:schema` key when there
-        // is one: replace (or add) it with the re-declared schema.
-        const KEY: &str = "ARROW:schema";
-        let mut md = reader.get_metadata().map_err(|e| io(&e))?.as_ref().clone();
-        let mut kv = md.key_value_metadata.take().unwrap_or_default();
-        kv.retain(|k| k.key != KEY);
-        let encoded = parquet::arrow::encode_arrow_schema(&schema);
-        kv.extend(
-            KeyValueMetadata::from_static(vec![(KEY.to_string(), encoded)])
-                .collect(ParquetMetadataContext { arrow_schema: "" })
-                .map_err(|e| io(&e))?,
-        );
-        md.key_value_metadata = Some(kv);
-        reader.set_metadata(Arc::new(md));
+    if changed {
+        // Dictionary columns: declare their value type, which the reader decodes to.
+        let hint = Arc::new(Schema::new_with_metadata(fields.clone(), schema.metadata().clone()));
+        builder = open(ArrowReaderOptions::new().with_schema(hint))?;
     }
-    reader.finish().map_err(|e| io(&e))
+    // One batch per row group at most: tables here are small, and fewer pieces concatenate faster.
+    let rows = builder.metadata().file_metadata().num_rows().max(1);
+    let reader = builder.with_batch_size(usize::try_from(rows).unwrap_or(usize::MAX)).build().map_err(|e| io(&e))?;
+    let batches = reader.collect::<Result<Vec<_>, _>>().map_err(|e| io(&e))?;
+    let fields = match batches.first() {
+        Some(b) => b.schema().fields().iter().map(|f| f.as_ref().clone()).collect(),
+        None => fields,
+    };
+    Ok((fields, batches))
 }
 
 /// Numeric column `name` as f64 (integers and booleans converted), rejecting
-/// nulls, NaN and infinities with the row that holds them.
-pub fn column_f64(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<f64>, DataError> {
-    use polars::prelude::DataType as P;
-    let col = df.column(name).map_err(|_| DataError::MissingColumn {
-        path: path.to_path_buf(),
-        column: name.to_string(),
-        available: df.get_column_names().iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", "),
-    })?;
-    let dtype = col.dtype().clone();
-    let numeric = dtype.is_primitive_numeric() || matches!(dtype, P::Boolean);
-    if !numeric {
-        return Err(DataError::WrongType {
-            path: path.to_path_buf(),
-            column: name.to_string(),
-            dtype: dtype.to_string(),
-            expected: "a numeric column".into(),
-        });
-    }
-    let s = col
-        .as_materialized_series()
-        .cast(&P::Float64)
-        .map_err(|e| DataError::Io { path: path.to_path_buf(), message: e.to_string() })?;
-    let ca = s.f64().map_err(|e| DataError::Io { path: path.to_path_buf(), message: e.to_string() })?;
-    let mut out = Vec::with_capacity(ca.len());
-    for (row, v) in ca.iter().enumerate() {
-        match v {
-            Some(x) if x.is_finite() => out.push(x),
-            Some(x) => {
-                return Err(DataError::BadValue {
-                    path: path.to_path_buf(),
-                    column: name.to_string(),
-                    row,
-                    message: format!("{x} is not a finite number"),
-                })
-            }
-            None => {
-                return Err(DataError::BadValue {
-                    path: path.to_path_buf(),
-                    column: name.to_string(),
-                    row,
-                    message: "missing value (null)".into(),
-                })
-            }
-        }
-    }
-    Ok(out)
+/// nulls, NaN and infinities with the row that holds them ([`Frame::f64`]).
+pub fn column_f64(df: &Frame, name: &str, path: &Path) -> Result<Vec<f64>, DataError> {
+    df.f64(name, path)
 }
 
 /// Names of the numeric (or boolean) columns of `df`, in table order.
-pub fn numeric_columns(df: &DataFrame) -> Vec<String> {
-    df.columns()
-        .iter()
-        .filter(|c| c.dtype().is_primitive_numeric() || matches!(c.dtype(), polars::prelude::DataType::Boolean))
-        .map(|c| c.name().to_string())
-        .collect()
+pub fn numeric_columns(df: &Frame) -> Vec<String> {
+    df.numeric_columns()
 }
 
 #[cfg(test)]
@@ -454,22 +424,30 @@ mod tests {
     }
 
     #[test]
-    fn narrow_integers_are_declared_i32_and_unusable_types_refused() {
+    fn numeric_types_read_as_they_are_dictionaries_as_values_and_unusable_types_refused() {
         use arrow_schema::{IntervalUnit, TimeUnit};
-        for dt in [DataType::Int8, DataType::Int16, DataType::UInt8, DataType::UInt16] {
-            assert_eq!(readable(&dt), Readable::As(DataType::Int32), "{dt}");
-        }
-        for dt in [DataType::Int32, DataType::UInt64, DataType::Float32, DataType::Boolean, DataType::Utf8] {
+        for dt in [
+            DataType::Int8,
+            DataType::Int16,
+            DataType::UInt8,
+            DataType::UInt16,
+            DataType::Int32,
+            DataType::UInt64,
+            DataType::Float32,
+            DataType::Boolean,
+            DataType::Utf8,
+        ] {
             assert_eq!(readable(&dt), Readable::AsIs, "{dt}");
         }
         assert_eq!(readable(&DataType::Timestamp(TimeUnit::Microsecond, None)), Readable::AsIs);
         let list = |dt: DataType| DataType::List(Arc::new(Field::new("item", dt, true)));
-        assert_eq!(readable(&list(DataType::UInt8)), Readable::As(list(DataType::Int32)));
+        assert_eq!(readable(&list(DataType::UInt8)), Readable::AsIs);
         assert_eq!(readable(&list(DataType::Float64)), Readable::AsIs);
         // pandas categoricals: read as their values
         let dict = |v: DataType| DataType::Dictionary(Box::new(DataType::Int8), Box::new(v));
         assert_eq!(readable(&dict(DataType::LargeUtf8)), Readable::As(DataType::LargeUtf8));
-        assert_eq!(readable(&dict(DataType::Int16)), Readable::As(DataType::Int32));
+        assert_eq!(readable(&dict(DataType::Int16)), Readable::As(DataType::Int16));
+        assert_eq!(readable(&list(dict(DataType::Utf8))), Readable::As(list(DataType::Utf8)));
         for dt in [
             DataType::Float16,
             DataType::Decimal128(10, 2),
@@ -479,6 +457,26 @@ mod tests {
         ] {
             assert_eq!(readable(&dt), Readable::No, "{dt}");
         }
+    }
+
+    #[test]
+    fn shards_with_different_columns_are_refused_naming_both_files() {
+        let dir = tempfile::tempdir().unwrap();
+        write_parquet(&shard_path(dir.path(), 0), &Table::new().f64("x", "m", vec![1.0]), &meta()).unwrap();
+        write_parquet(&shard_path(dir.path(), 1), &Table::new().i64("x", "m", vec![1]), &meta()).unwrap();
+        let e = read_table(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("shard=1/part-0.parquet: columns (x i64) differ from those of "), "{e}");
+        assert!(e.contains("shard=0/part-0.parquet (x f64); every file"), "{e}");
+    }
+
+    #[test]
+    fn an_empty_table_keeps_its_columns() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.parquet");
+        write_parquet(&p, &Table::new().f64("x", "m", vec![]).str("s", vec![]), &meta()).unwrap();
+        let df = read_table(&p).unwrap();
+        assert_eq!((df.height(), df.column_names()), (0, vec!["x", "s"]));
+        assert_eq!(column_f64(&df, "x", &p).unwrap(), Vec::<f64>::new());
     }
 
     #[test]

@@ -25,14 +25,13 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use parquet::file::reader::{FileReader, SerializedFileReader};
-use polars::prelude::DataFrame;
 
 use super::sections::{
     classifier_of, Courses, Curve, GridTable, Inputs, Predictions, SectionsTable, StageMetrics, StairPoints, Stairs,
     Task,
 };
 use super::ReportError;
-use crate::data;
+use crate::data::{self, Frame};
 
 /// One wired upstream output.
 #[derive(Debug, Clone)]
@@ -72,22 +71,23 @@ pub fn parquet_params(path: &Path) -> Option<serde_json::Value> {
     serde_json::from_str(&raw).ok()
 }
 
-fn has(df: &DataFrame, c: &str) -> bool {
-    df.column(c).is_ok()
+fn has(df: &Frame, c: &str) -> bool {
+    df.has_column(c)
 }
 
-fn strings(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<String>, ReportError> {
-    let col = df.column(name).map_err(|_| ReportError::Column {
+fn strings(df: &Frame, name: &str, path: &Path) -> Result<Vec<String>, ReportError> {
+    let dtype = df.dtype(name).ok_or_else(|| ReportError::Column {
         path: path.into(),
         column: name.into(),
         message: "missing".into(),
     })?;
-    let ca = col.str().map_err(|_| ReportError::Column {
+    let values = df.strs(name).ok_or_else(|| ReportError::Column {
         path: path.into(),
         column: name.into(),
-        message: format!("is {}, expected text", col.dtype()),
+        message: format!("is {}, expected text", data::type_name(dtype)),
     })?;
-    ca.iter()
+    values
+        .into_iter()
         .enumerate()
         .map(|(row, v)| {
             v.map(str::to_string).ok_or_else(|| ReportError::Column {
@@ -99,19 +99,19 @@ fn strings(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<String>, Repor
         .collect()
 }
 
-fn bools(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<bool>, ReportError> {
+fn bools(df: &Frame, name: &str, path: &Path) -> Result<Vec<bool>, ReportError> {
     Ok(data::column_f64(df, name, path)?.into_iter().map(|x| x > 0.5).collect())
 }
 
-fn ints(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<i64>, ReportError> {
+fn ints(df: &Frame, name: &str, path: &Path) -> Result<Vec<i64>, ReportError> {
     Ok(data::column_f64(df, name, path)?.into_iter().map(|x| x.round() as i64).collect())
 }
 
-fn columns(df: &DataFrame) -> String {
-    df.get_column_names().iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
+fn columns(df: &Frame) -> String {
+    df.column_names().join(", ")
 }
 
-fn stair_points(df: &DataFrame, w: &Wired) -> Result<StairPoints, ReportError> {
+fn stair_points(df: &Frame, w: &Wired) -> Result<StairPoints, ReportError> {
     Ok(StairPoints {
         stage: w.stage.clone(),
         distance: data::column_f64(df, "stair_distance_m", &w.path)?,
@@ -153,10 +153,9 @@ pub fn load(wired: &[Wired], params_of: &dyn Fn(&str) -> Option<serde_json::Valu
             "stairs" => {
                 let points = stair_points(&df, w)?;
                 let mut labels = Vec::new();
-                for c in df.columns() {
-                    let name = c.name().to_string();
-                    if name.starts_with("success_") && matches!(c.dtype(), polars::prelude::DataType::Boolean) {
-                        labels.push((name.clone(), bools(&df, &name, path)?));
+                for (name, dt) in df.schema() {
+                    if name.starts_with("success_") && *dt == arrow_schema::DataType::Boolean {
+                        labels.push((name.to_string(), bools(&df, name, path)?));
                     }
                 }
                 if labels.is_empty() {

@@ -15,13 +15,12 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use polars::prelude::DataFrame;
 use rand::seq::index::sample;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
-use crate::data::{self, Table};
+use crate::data::{self, Frame, Table};
 use crate::gp::{self, GpcConfig, GpcModel, Inputs, Kernel, KernelKind, Likelihood, Method, Standardizer};
 use crate::seed::derive_seed;
 
@@ -230,14 +229,9 @@ pub(crate) fn fit_classifier(
 }
 
 /// The feature list: the given one, or the documented default.
-pub(crate) fn resolve_features(df: &DataFrame, path: &Path, p: &GpcParams) -> anyhow::Result<Vec<String>> {
-    if df.get_column_names().iter().all(|c| c.as_str() != p.label) {
-        bail!(
-            "{}: missing label column `{}` (columns: {})",
-            path.display(),
-            p.label,
-            df.get_column_names().iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
-        );
+pub(crate) fn resolve_features(df: &Frame, path: &Path, p: &GpcParams) -> anyhow::Result<Vec<String>> {
+    if !df.has_column(&p.label) {
+        bail!("{}: missing label column `{}` (columns: {})", path.display(), p.label, df.column_names().join(", "));
     }
     let f =
         if p.features.is_empty() { default_features(df, &[p.label.clone()], &p.exclude) } else { p.features.clone() };
@@ -248,17 +242,16 @@ pub(crate) fn resolve_features(df: &DataFrame, path: &Path, p: &GpcParams) -> an
 }
 
 /// Numeric, non-boolean columns not in `skip`, not in `exclude`, without an excluded prefix.
-pub(crate) fn default_features(df: &DataFrame, skip: &[String], exclude: &[String]) -> Vec<String> {
-    df.columns()
-        .iter()
-        .filter(|c| c.dtype().is_primitive_numeric())
-        .map(|c| c.name().to_string())
+pub(crate) fn default_features(df: &Frame, skip: &[String], exclude: &[String]) -> Vec<String> {
+    df.schema()
+        .filter(|(_, dt)| data::is_number(dt))
+        .map(|(n, _)| n.to_string())
         .filter(|n| !skip.contains(n) && !exclude.contains(n) && !EXCLUDED_PREFIXES.iter().any(|p| n.starts_with(p)))
         .collect()
 }
 
 /// Row-major feature values; errors name file, column and row.
-pub(crate) fn feature_rows(df: &DataFrame, path: &Path, features: &[String]) -> anyhow::Result<Vec<Vec<f64>>> {
+pub(crate) fn feature_rows(df: &Frame, path: &Path, features: &[String]) -> anyhow::Result<Vec<Vec<f64>>> {
     let n = df.height();
     if n < 2 {
         bail!("{}: {n} row(s); a GP needs at least two", path.display());
@@ -268,7 +261,7 @@ pub(crate) fn feature_rows(df: &DataFrame, path: &Path, features: &[String]) -> 
 }
 
 /// Label values mapped to ±1 without the two-class check (for test tables).
-pub(crate) fn labels_any(df: &DataFrame, path: &Path, label: &str) -> anyhow::Result<Vec<f64>> {
+pub(crate) fn labels_any(df: &Frame, path: &Path, label: &str) -> anyhow::Result<Vec<f64>> {
     let v = data::column_f64(df, label, path)?;
     let pm = v.iter().all(|x| *x == 1.0 || *x == -1.0);
     let zo = v.iter().all(|x| *x == 1.0 || *x == 0.0);
@@ -291,7 +284,7 @@ pub(crate) fn labels_any(df: &DataFrame, path: &Path, label: &str) -> anyhow::Re
 }
 
 /// Labels as ±1 with both classes present.
-pub(crate) fn labels(df: &DataFrame, path: &Path, label: &str) -> anyhow::Result<Vec<f64>> {
+pub(crate) fn labels(df: &Frame, path: &Path, label: &str) -> anyhow::Result<Vec<f64>> {
     let y = labels_any(df, path, label)?;
     check_two_classes(&y, path, label)?;
     Ok(y)

@@ -45,7 +45,7 @@ pub struct RlTrain;
 /// Start states (rows of the table, policy-state order) and their range.
 pub(crate) fn start_states(path: &std::path::Path, names: &[String]) -> anyhow::Result<Vec<Vec<f64>>> {
     let df = data::read_table(path)?;
-    let fell = if df.column("fell").is_ok() { data::column_f64(&df, "fell", path)? } else { vec![0.0; df.height()] };
+    let fell = if df.has_column("fell") { data::column_f64(&df, "fell", path)? } else { vec![0.0; df.height()] };
     let cols: Vec<Vec<f64>> = names.iter().map(|n| data::column_f64(&df, n, path)).collect::<Result<_, _>>()?;
     let rows: Vec<Vec<f64>> =
         (0..df.height()).filter(|&i| fell[i] == 0.0).map(|i| cols.iter().map(|c| c[i]).collect()).collect();

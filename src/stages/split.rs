@@ -225,71 +225,50 @@ fn read_units(path: &Path) -> BTreeMap<String, String> {
 
 /// Reads every column of a table into a [`Table`] (floats, integers, booleans, strings).
 pub fn read_full_table(path: &Path) -> anyhow::Result<Table> {
-    use polars::prelude::DataType as P;
     let df = data::read_table(path)?;
     let units = read_units(path);
     let mut t = Table::new();
-    for col in df.columns() {
-        let name = col.name().to_string();
-        let s = col.as_materialized_series();
+    for (name, dt) in df.schema() {
         let bad_null =
             |row: usize| anyhow::anyhow!("{}: column `{name}`, row {row}: missing value (null)", path.display());
-        let dt = col.dtype().clone();
-        let data = if dt.is_float() {
-            let s = s.cast(&P::Float64)?;
-            let v: Vec<f64> = s
-                .f64()?
-                .iter()
-                .enumerate()
-                .map(|(i, v)| v.ok_or_else(|| bad_null(i)))
-                .collect::<anyhow::Result<_>>()?;
-            ColumnData::F64(v)
-        } else if dt.is_integer() {
-            // A cast to int64 turns a uint64 above 2^63 − 1 into null: tell that apart from a missing value.
-            let was_null = s.is_null();
-            let cast = s.cast(&P::Int64)?;
-            let v: Vec<i64> = cast
-                .i64()?
-                .iter()
+        fn no_null<T>(v: Vec<Option<T>>, bad_null: impl Fn(usize) -> anyhow::Error) -> anyhow::Result<Vec<T>> {
+            v.into_iter().enumerate().map(|(i, v)| v.ok_or_else(|| bad_null(i))).collect()
+        }
+        let data = if data::is_float(dt) {
+            ColumnData::F64(no_null(df.numbers(name).expect("float column"), bad_null)?)
+        } else if data::is_integer(dt) {
+            let v: Vec<i64> = df
+                .integers(name)
+                .expect("integer column")
+                .into_iter()
                 .enumerate()
                 .map(|(i, v)| {
-                    v.ok_or_else(|| {
-                        if was_null.get(i).unwrap_or(true) {
-                            bad_null(i)
-                        } else {
-                            anyhow::anyhow!(
-                                "{}: column `{name}`, row {i}: value {} ({dt}) does not fit in int64, which `split` writes",
-                                path.display(),
-                                s.get(i).map(|x| x.to_string()).unwrap_or_default()
-                            )
-                        }
+                    let v = v.ok_or_else(|| bad_null(i))?;
+                    // only a uint64 above 2^63 − 1 can fail here
+                    i64::try_from(v).map_err(|_| {
+                        anyhow::anyhow!(
+                            "{}: column `{name}`, row {i}: value {v} ({}) does not fit in int64, which `split` writes",
+                            path.display(),
+                            data::type_name(dt)
+                        )
                     })
                 })
                 .collect::<anyhow::Result<_>>()?;
             ColumnData::I64(v)
-        } else if matches!(dt, P::Boolean) {
-            let v: Vec<bool> = s
-                .bool()?
-                .iter()
-                .enumerate()
-                .map(|(i, v)| v.ok_or_else(|| bad_null(i)))
-                .collect::<anyhow::Result<_>>()?;
-            ColumnData::Bool(v)
-        } else if matches!(dt, P::String) {
-            let v: Vec<String> = s
-                .str()?
-                .iter()
-                .enumerate()
-                .map(|(i, v)| v.map(|s| s.to_string()).ok_or_else(|| bad_null(i)))
-                .collect::<anyhow::Result<_>>()?;
-            ColumnData::Str(v)
+        } else if *dt == arrow_schema::DataType::Boolean {
+            ColumnData::Bool(no_null(df.bools(name).expect("boolean column"), bad_null)?)
+        } else if data::is_string(dt) {
+            let v: Vec<Option<String>> =
+                df.strs(name).expect("string column").into_iter().map(|v| v.map(str::to_string)).collect();
+            ColumnData::Str(no_null(v, bad_null)?)
         } else {
             bail!(
-                "{}: column `{name}` has type {dt}, which split cannot copy (expected numbers, booleans or strings)",
-                path.display()
+                "{}: column `{name}` has type {}, which split cannot copy (expected numbers, booleans or strings)",
+                path.display(),
+                data::type_name(dt)
             );
         };
-        t.columns.push(Column { unit: units.get(&name).cloned().unwrap_or_default(), name, data });
+        t.columns.push(Column { unit: units.get(name).cloned().unwrap_or_default(), name: name.to_string(), data });
     }
     Ok(t)
 }

@@ -168,7 +168,7 @@ pub(crate) mod tests {
         assert_eq!(m["transitions"], 8.0);
         let path = c.output("data").unwrap();
         let df = data::read_table(path).unwrap();
-        let names: Vec<String> = df.get_column_names().iter().map(|s| s.to_string()).collect();
+        let names: Vec<String> = df.column_names().iter().map(|s| s.to_string()).collect();
         for col in [
             "meta_rollout",
             "meta_k",
