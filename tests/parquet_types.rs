@@ -140,6 +140,32 @@ fn shards_of_small_integers_stack() {
     assert_eq!(x, [0.0, 1.0, 2.0, 3.0, 10.0, 11.0, 12.0, 13.0, 20.0, 21.0, 22.0, 23.0]);
 }
 
+/// pandas and pyarrow write snappy by default; other writers gzip, lz4, brotli or zstd.
+#[test]
+fn tables_in_every_parquet_codec_read() {
+    use parquet::basic::{BrotliLevel, Compression, GzipLevel, ZstdLevel};
+    use parquet::file::properties::WriterProperties;
+    let dir = tempfile::tempdir().unwrap();
+    for (name, codec) in [
+        ("uncompressed", Compression::UNCOMPRESSED),
+        ("snappy", Compression::SNAPPY),
+        ("gzip", Compression::GZIP(GzipLevel::default())),
+        ("lz4", Compression::LZ4),
+        ("lz4_raw", Compression::LZ4_RAW),
+        ("brotli", Compression::BROTLI(BrotliLevel::default())),
+        ("zstd", Compression::ZSTD(ZstdLevel::default())),
+    ] {
+        let p = dir.path().join(format!("{name}.parquet"));
+        let batch = RecordBatch::try_from_iter([("x", array("float64", &some(&values("float64"))))]).unwrap();
+        let props = WriterProperties::builder().set_compression(codec).build();
+        let mut w = ArrowWriter::try_new(std::fs::File::create(&p).unwrap(), batch.schema(), Some(props)).unwrap();
+        w.write(&batch).unwrap();
+        w.close().unwrap();
+        let df = data::read_table(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(data::column_f64(&df, "x", &p).unwrap(), values("float64"), "{name}");
+    }
+}
+
 #[test]
 fn nulls_and_nan_are_rejected_with_file_column_and_row() {
     let dir = tempfile::tempdir().unwrap();
