@@ -16,7 +16,9 @@
 //!   than θ_d gets a smaller hip amplitude); walking: x_ref = the mean
 //!   measured state under the best constant, and the law trades speed for
 //!   stability (slow down when pitching or moving faster than usual). u0 is
-//!   the best constant (on the same episodes) plus `u0_offsets`; gains
+//!   the best constant (input `constant` — in the paper pipeline the one
+//!   chosen on the evaluation episodes, which favours this baseline — or
+//!   searched again on this stage's episodes) plus `u0_offsets`; gains
 //!   from the small grids `gains_<state>`. Searched by default on the
 //!   `tuning` episodes, disjoint from the evaluation.
 //!
@@ -52,7 +54,7 @@ crate::stage_params! {
         /// First section of the score window (1-based).
         from: usize = 10, unit "section";
         /// Coarse step of the constant-action grid.
-        u_step: f64 = 0.01, unit "rad";
+        u_step: f64 = 0.02, unit "rad";
         /// feedback: offsets added to the best constant for u0.
         u0_offsets: Option<Vec<f64>> = None, unit "rad";
         /// feedback gains on the first state column (stepping θ_roll, walking pitch); default per task.
@@ -67,10 +69,8 @@ crate::stage_params! {
 /// Default feedback grids per task: (u0 offsets, gains per state column).
 fn default_grids(task: Task) -> (Vec<f64>, Vec<Vec<f64>>) {
     match task {
-        Task::Stepping => (vec![0.0], vec![vec![0.0, -1.0, -2.0, -3.0, -4.0, -6.0], vec![-0.1, 0.0, 0.1]]),
-        Task::Walking => {
-            (vec![0.0, 0.01, 0.02, 0.04], vec![vec![-0.5, 0.0, 0.5], vec![-0.05, 0.0, 0.05], vec![-1.0, -0.5, 0.0]])
-        }
+        Task::Stepping => (vec![0.0], vec![vec![0.0, -1.0, -2.0, -4.0], vec![0.0, 0.1]]),
+        Task::Walking => (vec![0.0, 0.02], vec![vec![0.0, -0.5], vec![0.0], vec![0.0, -0.5, -1.0]]),
     }
 }
 
@@ -157,7 +157,10 @@ impl Stage for PolicySearch {
     const DOC: &'static str = "hand-made baselines by grid search on the simulator: the best constant action, or a linear feedback law on the section state";
     type Params = PolicySearchParams;
     fn inputs() -> Vec<InputDecl> {
-        vec![]
+        vec![InputDecl::optional(
+            "constant",
+            "feedback: a best_constant policy from policy_search to take u0 from, instead of searching it again",
+        )]
     }
     fn outputs(_: &PolicySearchParams) -> Vec<OutputDecl> {
         vec![
@@ -200,7 +203,21 @@ impl Stage for PolicySearch {
         let mut search =
             Search { task, p, d: p.disturbance.get(task)?, base_seed: episodes_seed(ctx, &set), tried: vec![] };
         let dims = task.state_columns().len();
-        let (u_best, s_best) = search.best_constant();
+        let given = match ctx.input_opt("constant") {
+            Some(path) => match super::stepping_rollouts::read_policy(path, task)?.controller {
+                Controller::Constant { u, .. } => Some(u),
+                _ => anyhow::bail!("{}: input `constant` must be a best_constant policy", path.display()),
+            },
+            None => None,
+        };
+        if given.is_some() && p.policy_kind == PolicyKind::BestConstant {
+            anyhow::bail!("input `constant` is for policy_kind = `feedback`");
+        }
+        let (u_best, s_best) = match given {
+            // scored once on this search's episodes, for the reference state and the metrics
+            Some(u) => (u, search.score(u, &vec![0.0; dims], &vec![0.0; dims])),
+            None => search.best_constant(),
+        };
         let mut metrics = Metrics::from([
             ("best_constant_u_rad".into(), u_best),
             ("best_constant_metric".into(), s_best.metric),
