@@ -214,16 +214,23 @@ fn targets(task: Task, dist: &BTreeMap<Key, Group>) -> Vec<String> {
         _ => Some(g),
     });
     if let Some(mf) = mf {
+        // the first GP-model iteration at least as good as model-free's best, with no more falls per episode
         let reach = dist
             .iter()
-            .filter(|(k, g)| k.1 == "gp_model" && !task_better(task, mf.mean, g.mean))
+            .filter(|(k, g)| {
+                k.1 == "gp_model"
+                    && !task_better(task, mf.mean, g.mean)
+                    && g.falls / g.episodes.max(1.0) <= mf.falls / mf.episodes.max(1.0)
+            })
             .map(|(_, g)| g.sim_transitions)
             .fold(f64::INFINITY, f64::min);
         let ok = reach.is_finite() && reach <= mf.sim_transitions / 10.0;
         out.push(format!(
-            "GP-model learner reaches model-free learning's best result ({} after {} simulator transitions) with ≤ 1/10 of them: {} ({}).",
+            "GP-model learner reaches model-free learning's best result ({} after {} simulator transitions, {} falls in {} episodes) with ≤ 1/10 of them and no more falls: {} ({}).",
             fixed(Some(mf.mean), 3),
             count(Some(mf.sim_transitions)),
+            count(Some(mf.falls)),
+            count(Some(mf.episodes)),
             verdict(ok),
             if reach.is_finite() { format!("first reached after {} transitions", count(Some(reach))) } else { "never reached".into() }
         ));
@@ -283,7 +290,7 @@ fn study(b: &mut Builder<'_>, task: Task) -> Result<(), ReportError> {
     }
     b.table(&t);
     b.para(&format!(
-        "Seed 000 reports {} after one iteration, undisturbed (its Figs. {}).",
+        "Seed 000 reports {} after one iteration, undisturbed (its Fig. {}).",
         match task {
             Task::Stepping => "0.12°",
             Task::Walking => "0.14 m/s",
@@ -534,7 +541,13 @@ mod tests {
             r.markdown
         );
         assert!(r.markdown.contains("below the hand-made feedback (0.250° [0.230, 0.270]), intervals apart: **met**"));
-        assert!(r.markdown.contains("model-free learning's best result (0.420 after 2000 simulator transitions) with ≤ 1/10 of them: **met**"), "{}", r.markdown);
+        assert!(
+            r.markdown.contains(
+                "model-free learning's best result (0.420 after 2000 simulator transitions, 0 falls in 60 episodes) with ≤ 1/10 of them and no more falls: **met**"
+            ),
+            "{}",
+            r.markdown
+        );
         let svg = &r.figures["stepping_sample_efficiency.svg"];
         crate::report::plot::tests::check_xml(svg).unwrap();
         // a learner that is not better than the constant: the check says so
