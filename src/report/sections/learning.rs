@@ -213,7 +213,8 @@ fn targets(task: Task, dist: &BTreeMap<Key, Group>) -> Vec<String> {
         Some(a) if task_better(task, a.mean, g.mean) => Some(a),
         _ => Some(g),
     });
-    if let Some(mf) = mf {
+    let has_gp = dist.keys().any(|k| k.1 == "gp_model");
+    if let Some(mf) = mf.filter(|_| has_gp) {
         // the first GP-model iteration at least as good as model-free's best, with no more falls per episode
         let reach = dist
             .iter()
