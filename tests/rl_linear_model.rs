@@ -13,16 +13,7 @@ fn actor_critic_learns_the_closed_form_action_on_a_linear_model() {
     let (a, b, c) = (0.3, 0.3, -0.055);
     let theta_d = SteppingConfig::default().theta_d;
     let (model, starts) = linear_env_parts();
-    let env = ModelEnv::new(
-        &model,
-        Task::Stepping,
-        vec![(-6.5f64).to_radians()],
-        vec![(-3.5f64).to_radians()],
-        0.25,
-        (-0.15, 0.0),
-        Task::Stepping.model_exit_reward(),
-    )
-    .unwrap();
+    let env = linear_env(&model);
     let mut p = AcParams::for_task(Task::Stepping);
     p.seed = 3;
     let (lo, hi) = state_box(&starts);
@@ -61,15 +52,10 @@ fn linear_env_parts() -> (LinearGaussian, Vec<Vec<f64>>) {
     (model, starts)
 }
 
-fn mean_return(c: &[gaitlab::rl::actor_critic::EpisodeStat]) -> f64 {
-    c.iter().map(|e| e.ret).sum::<f64>() / c.len() as f64
-}
-
-#[test]
-fn warm_start_continues_where_the_previous_iteration_ended() {
-    let (model, starts) = linear_env_parts();
-    let env = ModelEnv::new(
-        &model,
+/// The stepping model environment over the roll range of the start states.
+fn linear_env(model: &LinearGaussian) -> ModelEnv<'_> {
+    ModelEnv::new(
+        model,
         Task::Stepping,
         vec![(-6.5f64).to_radians()],
         vec![(-3.5f64).to_radians()],
@@ -77,7 +63,17 @@ fn warm_start_continues_where_the_previous_iteration_ended() {
         (-0.15, 0.0),
         Task::Stepping.model_exit_reward(),
     )
-    .unwrap();
+    .unwrap()
+}
+
+fn mean_return(c: &[gaitlab::rl::actor_critic::EpisodeStat]) -> f64 {
+    c.iter().map(|e| e.ret).sum::<f64>() / c.len() as f64
+}
+
+#[test]
+fn warm_start_continues_where_the_previous_iteration_ended() {
+    let (model, starts) = linear_env_parts();
+    let env = linear_env(&model);
     let mut p = AcParams::for_task(Task::Stepping);
     p.episodes = 400;
     p.average_last = 0.0;
