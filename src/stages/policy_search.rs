@@ -69,8 +69,12 @@ crate::stage_params! {
 /// Default feedback grids per task: (u0 offsets, gains per state column).
 fn default_grids(task: Task) -> (Vec<f64>, Vec<Vec<f64>>) {
     match task {
-        Task::Stepping => (vec![0.0], vec![vec![0.0, -1.0, -2.0, -4.0], vec![0.0, 0.1]]),
-        Task::Walking => (vec![0.0, 0.02], vec![vec![0.0, -0.5], vec![0.0], vec![0.0, -0.5, -1.0]]),
+        // Both signs: the first grid had only the "intuitive" signs (k_roll < 0,
+        // k_velocity < 0), and every non-zero gain was worse than none on the
+        // tuning episodes (k_roll = −1: 0.76° against 0.31°; k_velocity = −0.5: 10 of
+        // 10 episodes fell), so the one-section response has the other sign.
+        Task::Stepping => (vec![0.0], vec![vec![-1.0, -0.5, 0.0, 0.5, 1.0, 2.0], vec![0.0]]),
+        Task::Walking => (vec![0.0, 0.02], vec![vec![-0.5, 0.0], vec![0.0], vec![-0.5, 0.0, 0.5]]),
     }
 }
 
