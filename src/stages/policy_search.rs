@@ -157,7 +157,7 @@ pub struct PolicySearch;
 
 impl Stage for PolicySearch {
     const KIND: &'static str = "policy_search";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str = "hand-made baselines by grid search on the simulator: the best constant action, or a linear feedback law on the section state";
     type Params = PolicySearchParams;
     fn inputs() -> Vec<InputDecl> {
