@@ -8,7 +8,7 @@
 //! Default ranges ([`Disturbance::for_task`]) were fixed by their effect on
 //! the *nominal* pattern and on constant actions only, before any learned
 //! result under disturbances was looked at; the calibration numbers are in
-//! the stage docs of `policy_eval` and in the README.
+//! the README (`calibrate_disturbances` below prints them).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -71,13 +71,6 @@ impl Disturbance {
                 friction: (0.6, 1.2),
             },
         }
-    }
-
-    pub fn is_none(&self) -> bool {
-        self.push_prob == 0.0
-            && self.obs_noise.iter().all(|s| *s == 0.0)
-            && self.mass_scale == (1.0, 1.0)
-            && self.friction == (1.0, 1.0)
     }
 
     /// Checks ranges; the message names the field.

@@ -176,8 +176,7 @@ pub fn run_metric(task: Task, run: &EvalRun, from: usize, to: usize) -> Option<f
         })
         .collect();
     if task == Task::Walking && run.fell {
-        let window = to + 1 - from.min(to + 1);
-        vals.resize(window.max(vals.len()), 0.0);
+        vals.resize((to + 1).saturating_sub(from), 0.0);
     }
     (!vals.is_empty()).then(|| vals.iter().sum::<f64>() / vals.len() as f64)
 }

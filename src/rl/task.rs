@@ -136,8 +136,10 @@ impl Task {
     }
 
     /// The NGnet box of a learner without data (model-free on the
-    /// simulator), per state column: the range the states of the nominal
-    /// pattern and of constant actions visit under the default disturbances.
+    /// simulator), per state column: rounded from the states the
+    /// calibration (`calibrate_disturbances`) saw at the best constant action
+    /// under the default disturbances, without the near-fall extremes (the
+    /// network extrapolates by its nearest centres).
     pub fn default_state_box(&self) -> (Vec<f64>, Vec<f64>) {
         match self {
             Task::Stepping => (vec![(-8.0f64).to_radians(), -0.6], vec![(-4.0f64).to_radians(), 0.6]),

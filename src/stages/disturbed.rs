@@ -103,11 +103,6 @@ impl PolicyKind {
             PolicyKind::GpModel => "gp_model",
         }
     }
-
-    /// Learned (its ± is over learner seeds) rather than hand-made.
-    pub fn is_learner(&self) -> bool {
-        matches!(self, PolicyKind::ModelFree | PolicyKind::ModelFree10x | PolicyKind::GpModel)
-    }
 }
 
 #[cfg(test)]
@@ -122,7 +117,7 @@ mod tests {
     #[test]
     fn defaults_and_overrides_resolve_per_task() {
         let p = DisturbanceParams::from_raw(&raw(&[])).unwrap();
-        assert!(p.resolve(Task::Walking).unwrap().is_none());
+        assert_eq!(p.resolve(Task::Walking).unwrap(), Disturbance::none(Task::Walking));
         let p = DisturbanceParams::from_raw(&raw(&[("disturbed", true.into())])).unwrap();
         assert_eq!(p.resolve(Task::Stepping).unwrap(), Disturbance::for_task(Task::Stepping));
         let p = DisturbanceParams::from_raw(&raw(&[

@@ -122,21 +122,16 @@ impl Stage for ModelFreeTrain {
             None => None,
         };
         let used_before = init.as_ref().map_or(0, |p| p.sim_transitions);
-        let grid = p.grid.unwrap_or(p.task.default_grid());
-        let (lo, hi) = p.task.default_state_box();
-        let net = NgNet::new(lo, hi, grid);
         let ac = AcParams {
-            gamma: p.gamma.unwrap_or(p.task.default_gamma()),
-            alpha: p.alpha,
-            beta: p.beta.unwrap_or(p.task.default_beta()),
-            sigma_max: p.sigma_max,
             // enough episodes for the budget even if every one is cut short by a fall
             episodes: p.transitions,
             sections: p.sections,
-            grid,
             seed: ctx.stream_seed(&format!("model_free/{}/{}/actor", p.seed, p.iteration)),
             average_last: 0.0,
+            ..super::rl_train::ac_params(p.task, p.gamma, p.alpha, p.beta, p.sigma_max, p.grid)
         };
+        let (lo, hi) = p.task.default_state_box();
+        let net = NgNet::new(lo, hi, ac.grid);
         let mut env = SimTrain {
             task: p.task,
             disturbance: p.disturbance.get(p.task)?,

@@ -12,8 +12,8 @@
 //!
 //! **Disturbances** (`disturbed = true`, defaults in the parameter docs).
 //! Fixed before any learned result under disturbances was looked at, from
-//! the nominal pattern and constant actions only (`cargo test --release --
-//! --ignored calibrate_disturbances --nocapture` prints the calibration):
+//! the nominal pattern and constant actions only (`cargo test --release --lib
+//! calibrate_disturbances -- --ignored --nocapture` prints the calibration):
 //! under them the nominal pattern does not fall, and a single push moves
 //! θ_roll (stepping) or the speed (walking) at the next section by several
 //! times the undisturbed error of the best constant action.
@@ -50,7 +50,7 @@ crate::stage_params! {
 }
 
 /// The base seed of an episode set (`evaluation`, `tuning`): the pipeline seed and the set's name only.
-pub(crate) fn episodes_seed(ctx: &StageCtx, set: &str) -> u64 {
+pub(crate) fn episode_set_seed(ctx: &StageCtx, set: &str) -> u64 {
     ctx.stream_seed(&format!("episodes/{set}"))
 }
 
@@ -119,8 +119,14 @@ impl Stage for PolicyEval {
             _ => {}
         }
         let disturbance = p.disturbance.get(p.task)?;
-        let runs =
-            evaluate(p.task, policy.as_ref(), p.episodes, p.sections, &disturbance, episodes_seed(ctx, &p.episode_set));
+        let runs = evaluate(
+            p.task,
+            policy.as_ref(),
+            p.episodes,
+            p.sections,
+            &disturbance,
+            episode_set_seed(ctx, &p.episode_set),
+        );
         let (mut seed, mut k, mut v, mut u) = (vec![], vec![], vec![], vec![]);
         for r in &runs {
             for (i, (x, a)) in r.values.iter().zip(&r.actions).enumerate() {

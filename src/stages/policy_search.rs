@@ -28,7 +28,7 @@
 use anyhow::Context;
 
 use super::disturbed::{DisturbanceParams, PolicyKind};
-use super::policy_eval::{check_episode_set, episodes_seed, per_episode};
+use super::policy_eval::{check_episode_set, episode_set_seed, per_episode};
 use super::stepping_rollouts::write_policy;
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
@@ -205,7 +205,7 @@ impl Stage for PolicySearch {
             if p.policy_kind == PolicyKind::BestConstant { "evaluation" } else { "tuning" }.to_string()
         });
         let mut search =
-            Search { task, p, d: p.disturbance.get(task)?, base_seed: episodes_seed(ctx, &set), tried: vec![] };
+            Search { task, p, d: p.disturbance.get(task)?, base_seed: episode_set_seed(ctx, &set), tried: vec![] };
         let dims = task.state_columns().len();
         let given = match ctx.input_opt("constant") {
             Some(path) => match super::stepping_rollouts::read_policy(path, task)?.controller {

@@ -58,6 +58,28 @@ crate::stage_params! {
 
 pub struct RlTrain;
 
+/// The actor-critic settings from a stage's parameters (shared with
+/// `model_free_train`): the task's defaults ([`AcParams::for_task`]) where a
+/// parameter is unset; episodes, sections, seed and averaging are the caller's.
+pub(crate) fn ac_params(
+    task: Task,
+    gamma: Option<f64>,
+    alpha: f64,
+    beta: Option<f64>,
+    sigma_max: f64,
+    grid: Option<usize>,
+) -> AcParams {
+    let d = AcParams::for_task(task);
+    AcParams {
+        gamma: gamma.unwrap_or(d.gamma),
+        alpha,
+        beta: beta.unwrap_or(d.beta),
+        sigma_max,
+        grid: grid.unwrap_or(d.grid),
+        ..d
+    }
+}
+
 /// γ ∈ [0, 1); α, β, σ_max finite and > 0 (shared with `model_free_train`).
 pub(crate) fn check_learning_rates(
     gamma: Option<f64>,
@@ -128,20 +150,15 @@ pub(crate) fn train_on(
         anyhow::bail!("column `{ACTION}` has no values inside the task's action range [{t_lo}, {t_hi}]");
     }
     let exit = p.exit_reward.unwrap_or(p.task.model_exit_reward());
-    let grid = p.grid.unwrap_or(p.task.default_grid());
-    let net = NgNet::new(lo.clone(), hi.clone(), grid);
-    let env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
     let ac = AcParams {
-        gamma: p.gamma.unwrap_or(p.task.default_gamma()),
-        alpha: p.alpha,
-        beta: p.beta.unwrap_or(p.task.default_beta()),
-        sigma_max: p.sigma_max,
         episodes: p.episodes,
         sections: p.sections,
-        grid,
         seed,
         average_last: p.average_last.unwrap_or(p.task.default_average_last()),
+        ..ac_params(p.task, p.gamma, p.alpha, p.beta, p.sigma_max, p.grid)
     };
+    let net = NgNet::new(lo.clone(), hi.clone(), ac.grid);
+    let env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
     let mut on = ModelStarts { env: &env, starts: &data.starts };
     let (policy, curve) = train(&mut on, net, init, &ac, None, tick)?;
     Ok((policy, curve, data.rows))
@@ -221,9 +238,8 @@ impl Stage for RlTrain {
         let (policy, curve, rows) =
             train_on(model.as_ref(), ctx.input_list("data"), init.as_ref(), p, seed, |_| pb.inc(1))?;
         pb.finish_and_clear();
-        let policy = Policy { sim_transitions: rows as u64, controller: Controller::ActorCritic(policy) };
-        write_policy(ctx, &policy)?;
-        let Controller::ActorCritic(ac) = &policy.controller else { unreachable!() };
+        let basis_functions = policy.net.len();
+        write_policy(ctx, &Policy { sim_transitions: rows as u64, controller: Controller::ActorCritic(policy) })?;
         data::write_parquet(ctx.output("curve")?, &curve_table(&curve), &ctx.file_meta())
             .context("writing the learning curve")?;
         let tail = &curve[curve.len().saturating_sub(100)..];
@@ -233,7 +249,7 @@ impl Stage for RlTrain {
             ("return_first100".into(), mean(head)),
             ("return_last100".into(), mean(tail)),
             ("terminated_episodes".into(), curve.iter().filter(|c| c.terminated).count() as f64),
-            ("basis_functions".into(), ac.net.len() as f64),
+            ("basis_functions".into(), basis_functions as f64),
             ("sim_transitions".into(), rows as f64),
         ]))
     }

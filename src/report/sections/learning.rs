@@ -202,17 +202,14 @@ fn targets(task: Task, dist: &BTreeMap<Key, Group>) -> Vec<String> {
             }
         }
     }
-    // sample efficiency: the GP learner against model-free's best (plateau) error
-    let best = |kind: &str| {
-        dist.iter().filter(|(k, _)| k.1 == kind).map(|(_, g)| g).fold(None::<&Group>, |a, g| match a {
+    // sample efficiency: the GP learner against model-free's best (plateau) result, over both budgets
+    let mf = dist.iter().filter(|(k, _)| k.1 == "model_free" || k.1 == "model_free_10x").map(|(_, g)| g).fold(
+        None::<&Group>,
+        |a, g| match a {
             Some(a) if task_better(task, a.mean, g.mean) => Some(a),
             _ => Some(g),
-        })
-    };
-    let mf = [best("model_free"), best("model_free_10x")].into_iter().flatten().fold(None::<&Group>, |a, g| match a {
-        Some(a) if task_better(task, a.mean, g.mean) => Some(a),
-        _ => Some(g),
-    });
+        },
+    );
     let has_gp = dist.keys().any(|k| k.1 == "gp_model");
     if let Some(mf) = mf.filter(|_| has_gp) {
         // the first GP-model iteration at least as good as model-free's best, with no more falls per episode
