@@ -11,7 +11,8 @@
 //! moment-matching equations, so converged sites and log Z agree with the
 //! sequential schedule. Parallel updates can overshoot, so the step is
 //! damped (τ̃ ← (1−η)τ̃ + ητ̃_new, same for ν̃) and η is halved whenever the
-//! largest site change grows from one sweep to the next.
+//! largest site change grows from one sweep to the next. The sweeps are
+//! Anderson-accelerated ([`Anderson`]): the same fixed point in fewer sweeps.
 //!
 //! **Site update** (GPML eqs. 3.56–3.59): cavity τ₋ = 1/Σ_ii − τ̃_i,
 //! ν₋ = μ_i/Σ_ii − ν̃_i; z = y μ₋/√(1+σ₋²), r = N(z)/Φ(z) (stable for very
@@ -48,11 +49,13 @@ pub struct EpOptions {
     pub max_sweeps: usize,
     /// Initial damping η ∈ (0, 1].
     pub damping: f64,
+    /// Differences kept by the Anderson acceleration of the sweeps (0: plain sweeps).
+    pub anderson: usize,
 }
 
 impl Default for EpOptions {
     fn default() -> Self {
-        EpOptions { site_tol: 1e-8, max_sweeps: 300, damping: 1.0 }
+        EpOptions { site_tol: 1e-8, max_sweeps: 300, damping: 1.0, anderson: 2 }
     }
 }
 
@@ -162,6 +165,122 @@ fn finish(
     Ok(Marginals { l, l_inv, jitter, sigma_diag, mu, log_z: -nlz })
 }
 
+/// One damped parallel site update from the current marginals (GPML eqs.
+/// 3.56–3.59): τ̃ ← (1−η)τ̃ + ητ̃_new, ν̃ likewise; sites whose cavity or
+/// moments are unusable keep their values.
+fn site_update(m: &Marginals, y: &[f64], tau: &[f64], nu: &[f64], eta: f64) -> (Vec<f64>, Vec<f64>) {
+    let mut new_tau = tau.to_vec();
+    let mut new_nu = nu.to_vec();
+    for i in 0..y.len() {
+        let tc = 1.0 / m.sigma_diag[i] - tau[i];
+        let nc = m.mu[i] / m.sigma_diag[i] - nu[i];
+        if !(tc > 0.0) {
+            continue;
+        }
+        let vc = 1.0 / tc;
+        let mc = nc * vc;
+        let s = (1.0 + vc).sqrt();
+        let z = y[i] * mc / s;
+        let r = norm_pdf_over_cdf(z);
+        let mu_hat = mc + y[i] * vc * r / s;
+        let var_hat = vc - vc * vc * r * (z + r) / (1.0 + vc);
+        if !(var_hat > 0.0) || !mu_hat.is_finite() {
+            continue;
+        }
+        let t_new = (1.0 / var_hat - tc).max(0.0);
+        let n_new = mu_hat / var_hat - nc;
+        new_tau[i] = (1.0 - eta) * tau[i] + eta * t_new;
+        new_nu[i] = (1.0 - eta) * nu[i] + eta * n_new;
+    }
+    (new_tau, new_nu)
+}
+
+/// Anderson acceleration (type II, Walker & Ni 2011) of the fixed-point
+/// iteration x ← G(x) on the stacked sites (τ̃, ν̃): from the last few
+/// iterates x_k, their images g_k = G(x_k) and residuals f_k = g_k − x_k,
+/// the next sites are g_k − ΔG γ with γ minimising ‖f_k − ΔF γ‖ (weighted by
+/// 1/(1 + |x|), the scale the convergence test uses). Parallel EP converges
+/// linearly at a rate of about 0.3 per sweep on the Table 1 problems (an
+/// oscillating mode); with two or three stored differences it needs about
+/// half the sweeps. A fixed point of G is a fixed point of the accelerated
+/// iteration, so the converged sites are the same.
+struct Anderson {
+    dim: usize,
+    last: Option<(Vec<f64>, Vec<f64>)>,
+    dg: Vec<Vec<f64>>,
+    df: Vec<Vec<f64>>,
+}
+
+impl Anderson {
+    fn new(dim: usize) -> Self {
+        Anderson { dim, last: None, dg: Vec::new(), df: Vec::new() }
+    }
+
+    fn reset(&mut self) {
+        self.last = None;
+        self.dg.clear();
+        self.df.clear();
+    }
+
+    fn is_empty(&self) -> bool {
+        self.dg.is_empty()
+    }
+
+    /// Records (x, G(x)) and returns the accelerated next iterate, if there is a history.
+    fn extrapolate(&mut self, x: &[f64], g: &[f64], memory: usize) -> Option<Vec<f64>> {
+        let w: Vec<f64> = x.iter().map(|v| 1.0 / (1.0 + v.abs())).collect();
+        let f: Vec<f64> = (0..self.dim).map(|i| (g[i] - x[i]) * w[i]).collect();
+        if let Some((g0, f0)) = self.last.take() {
+            self.dg.push((0..self.dim).map(|i| g[i] - g0[i]).collect());
+            self.df.push((0..self.dim).map(|i| f[i] - f0[i]).collect());
+            if self.dg.len() > memory {
+                self.dg.remove(0);
+                self.df.remove(0);
+            }
+        }
+        self.last = Some((g.to_vec(), f.clone()));
+        let m = self.df.len();
+        if m == 0 {
+            return None;
+        }
+        // Normal equations (ΔFᵀΔF + δI) γ = ΔFᵀ f, m ≤ 3, by Gaussian elimination.
+        let mut a = vec![vec![0.0; m + 1]; m];
+        for r in 0..m {
+            for c in 0..m {
+                a[r][c] = dot(&self.df[r], &self.df[c]);
+            }
+            a[r][m] = dot(&self.df[r], &f);
+        }
+        let scale = (0..m).map(|r| a[r][r]).fold(0.0f64, f64::max);
+        if !(scale > 0.0) {
+            return None;
+        }
+        for (r, row) in a.iter_mut().enumerate() {
+            row[r] += 1e-10 * scale;
+        }
+        for p in 0..m {
+            let piv = a[p][p];
+            if !(piv.abs() > 0.0) {
+                return None;
+            }
+            for r in p + 1..m {
+                let fac = a[r][p] / piv;
+                for c in p..=m {
+                    a[r][c] -= fac * a[p][c];
+                }
+            }
+        }
+        let mut gamma = vec![0.0; m];
+        for r in (0..m).rev() {
+            let s: f64 = (r + 1..m).map(|c| a[r][c] * gamma[c]).sum();
+            gamma[r] = (a[r][m] - s) / a[r][r];
+        }
+        let out: Vec<f64> =
+            (0..self.dim).map(|i| g[i] - (0..m).map(|j| gamma[j] * self.dg[j][i]).sum::<f64>()).collect();
+        (out.iter().all(|v| v.is_finite()) && gamma.iter().all(|v| v.is_finite())).then_some(out)
+    }
+}
+
 /// Runs EP to convergence on the Gram matrix `k` (full storage).
 pub fn ep_fit(
     k: &Mat<f64>,
@@ -187,53 +306,53 @@ pub fn ep_fit(
     let mut prev_change = f64::INFINITY;
     let mut sweeps = 0;
     let mut converged = false;
+    let mut accel = Anderson::new(2 * n);
     while sweeps < opts.max_sweeps {
         sweeps += 1;
-        let mut new_tau = tau.clone();
-        let mut new_nu = nu.clone();
-        for i in 0..n {
-            let tc = 1.0 / m.sigma_diag[i] - tau[i];
-            let nc = m.mu[i] / m.sigma_diag[i] - nu[i];
-            if !(tc > 0.0) {
-                continue;
-            }
-            let vc = 1.0 / tc;
-            let mc = nc * vc;
-            let s = (1.0 + vc).sqrt();
-            let z = y[i] * mc / s;
-            let r = norm_pdf_over_cdf(z);
-            let mu_hat = mc + y[i] * vc * r / s;
-            let var_hat = vc - vc * vc * r * (z + r) / (1.0 + vc);
-            if !(var_hat > 0.0) || !mu_hat.is_finite() {
-                continue;
-            }
-            let t_new = (1.0 / var_hat - tc).max(0.0);
-            let n_new = mu_hat / var_hat - nc;
-            new_tau[i] = (1.0 - eta) * tau[i] + eta * t_new;
-            new_nu[i] = (1.0 - eta) * nu[i] + eta * n_new;
-        }
+        let (new_tau, new_nu) = site_update(&m, y, &tau, &nu, eta);
         let change = (0..n)
             .map(|i| {
                 ((new_tau[i] - tau[i]).abs() / (1.0 + tau[i].abs()))
                     .max((new_nu[i] - nu[i]).abs() / (1.0 + nu[i].abs()))
             })
             .fold(0.0f64, f64::max);
-        match marginals(k, y, &new_tau, &new_nu, spare.take()) {
-            Ok(mn) => {
-                tau = new_tau;
-                nu = new_nu;
-                let old = std::mem::replace(&mut m, mn);
-                spare = Some((old.l, old.l_inv));
-            }
-            Err(_) => {
-                // The joint step broke positivity: shrink it and retry from the same sites.
-                eta *= 0.5;
-                if eta < 1e-4 {
-                    break;
+        // The accelerated sites first (when there is a history and they keep
+        // τ̃ ≥ 0 and B positive definite), else the plain update.
+        let x: Vec<f64> = tau.iter().chain(&nu).copied().collect();
+        let g: Vec<f64> = new_tau.iter().chain(&new_nu).copied().collect();
+        let mut next = None;
+        let mut tried = false;
+        if opts.anderson > 0 {
+            if let Some(xa) = accel.extrapolate(&x, &g, opts.anderson) {
+                tried = true;
+                let (ta, na) = xa.split_at(n);
+                // Extrapolation may push a site just below zero: such a site is clamped at zero.
+                let ta: Vec<f64> = ta.iter().map(|t| t.max(0.0)).collect();
+                if let Ok(mn) = marginals(k, y, &ta, na, spare.take()) {
+                    next = Some((ta, na.to_vec(), mn));
                 }
-                continue;
             }
         }
+        if next.is_none() {
+            if tried {
+                accel.reset();
+            }
+            if let Ok(mn) = marginals(k, y, &new_tau, &new_nu, spare.take()) {
+                next = Some((new_tau, new_nu, mn));
+            }
+        }
+        let Some((t_next, n_next, mn)) = next else {
+            // The joint step broke positivity: shrink it and retry from the same sites.
+            eta *= 0.5;
+            if eta < 1e-4 {
+                break;
+            }
+            continue;
+        };
+        tau = t_next;
+        nu = n_next;
+        let old = std::mem::replace(&mut m, mn);
+        spare = Some((old.l, old.l_inv));
         // Distance to the fixed point, not the last step: under linear
         // convergence at rate r the sites are ≈ change·r/(1−r) from it, which
         // is far more than `change` when EP crawls (r → 1, separable data).
@@ -244,7 +363,11 @@ pub fn ep_fit(
             break;
         }
         if change > prev_change {
-            eta = (eta * 0.5).max(0.05);
+            // Overshooting: restart the acceleration, and damp if even the plain steps grow.
+            if accel.is_empty() {
+                eta = (eta * 0.5).max(0.05);
+            }
+            accel.reset();
         }
         prev_change = change;
     }
@@ -313,7 +436,7 @@ mod tests {
     fn gradient_matches_finite_differences() {
         let x = random_inputs(30, 2, 7);
         let y = labels(&x);
-        let opts = EpOptions { site_tol: 1e-13, max_sweeps: 3000, damping: 0.8 };
+        let opts = EpOptions { site_tol: 1e-13, max_sweeps: 3000, damping: 0.8, ..Default::default() };
         let mut ard = Kernel::new(KernelKind::SeArd, 2, 0.8, 2.5, 0.0);
         ard.theta[1] += 0.3;
         for kern in [Kernel::new(KernelKind::SeIso, 2, 0.6, 3.0, 0.0), ard] {
@@ -335,6 +458,28 @@ mod tests {
                 assert!((g[j] - num).abs() < 1e-5 * num.abs().max(1e-2), "{:?} θ{j}: {} vs {num}", kern.kind, g[j]);
             }
         }
+    }
+
+    #[test]
+    fn anderson_acceleration_reaches_the_same_sites_in_fewer_sweeps() {
+        let x = random_inputs(120, 3, 11);
+        let y = labels(&x);
+        let mut total = [0usize; 2];
+        for (ell, sf2) in [(0.5, 4.0), (0.8, 20.0), (1.5, 100.0)] {
+            let k = Kernel::new(KernelKind::SeIso, 3, ell, sf2, 0.0).gram(&x);
+            let opts = EpOptions { site_tol: 1e-10, ..Default::default() };
+            let plain = ep_fit(&k, &y, None, EpOptions { anderson: 0, ..opts }).unwrap();
+            let fast = ep_fit(&k, &y, None, opts).unwrap();
+            assert!(plain.converged && fast.converged);
+            assert!((plain.log_z - fast.log_z).abs() < 1e-9 * plain.log_z.abs(), "{} vs {}", plain.log_z, fast.log_z);
+            for i in 0..x.n {
+                assert!((plain.tau[i] - fast.tau[i]).abs() < 1e-7 * (1.0 + plain.tau[i]), "τ̃[{i}]");
+                assert!((plain.nu[i] - fast.nu[i]).abs() < 1e-7 * (1.0 + plain.nu[i].abs()), "ν̃[{i}]");
+            }
+            total[0] += plain.sweeps;
+            total[1] += fast.sweeps;
+        }
+        assert!(total[1] < total[0], "sweeps: plain {} accelerated {}", total[0], total[1]);
     }
 
     #[test]
