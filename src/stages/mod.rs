@@ -3,8 +3,11 @@
 //! engine ([`crate::pipeline::stage`]); it is re-exported here so a stage file
 //! reads `use super::{Stage, StageCtx, ...}`.
 
+pub mod concat;
+pub mod course_states;
 pub mod disturbed;
 pub mod gpc_cv;
+pub mod gpc_eval;
 pub mod gpc_train;
 pub mod gpr_cv;
 pub mod gpr_grid;
@@ -42,12 +45,15 @@ fn all_kinds() -> Vec<Box<dyn DynStage>> {
         // Gaussian processes
         kind::<gpc_train::GpcTrain>(),
         kind::<gpc_cv::GpcCv>(),
+        kind::<gpc_eval::GpcEval>(),
+        kind::<concat::Concat>(),
         kind::<gpr_train::GprTrain>(),
         kind::<gpr_cv::GprCv>(),
         kind::<gpr_grid::GprGrid>(),
         // climbing (seed 001)
         kind::<stairs_dataset::StairsDataset>(),
         kind::<supervisor_eval::SupervisorEval>(),
+        kind::<course_states::CourseStates>(),
         // stepping and walking (seed 000)
         kind::<stepping_rollouts::SteppingRollouts>(),
         kind::<walking_rollouts::WalkingRollouts>(),

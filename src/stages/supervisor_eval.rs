@@ -236,7 +236,7 @@ pub fn evaluate(
 }
 
 impl SupervisorParams {
-    fn configs(&self) -> (DatasetConfig, CourseConfig) {
+    pub(crate) fn configs(&self) -> (DatasetConfig, CourseConfig) {
         let dc = DatasetConfig {
             horizon_s: self.lookahead_s,
             warmup_s: self.warmup_s,

@@ -28,7 +28,9 @@ use std::sync::Arc;
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
-use super::dataset::{extended_state, trial, DatasetConfig, Reason, Reference, Stance, Touchdown, FEATURE_NAMES};
+use super::dataset::{
+    extended_state, trial, DatasetConfig, Reason, Reference, Stance, Touchdown, TrialResult, FEATURE_NAMES,
+};
 use super::episode::{Episode, StepEvent};
 use super::gait::{Fsm, GaitSet};
 use super::model::Side;
@@ -184,8 +186,7 @@ pub struct CourseResult {
 pub fn course_state(td: &Touchdown, terrain: &Terrain, dc: &DatasetConfig, cc: &CourseConfig) -> Option<[f64; 19]> {
     // `td.body` is in the real x frame (mirroring swaps legs only).
     let toe = td.body.toe(Side::Right).0;
-    let hip = td.body.hip().0 .0;
-    let (delta, h) = match terrain.stairs.iter().find(|s| hip <= s.x + dc.climb_margin_m) {
+    let (delta, h) = match queried_stair(td, terrain, dc) {
         Some(s) if s.x - toe < dc.distance_min_m => return None,
         Some(s) => ((s.x - toe).min(dc.distance_max_m), s.h),
         None => (cc.no_stair_distance_m, cc.no_stair_height_m),
@@ -240,10 +241,84 @@ pub fn run_course(
     start: &Stance,
     policy: &Policy,
 ) -> CourseResult {
+    run_course_observed(gaits, reference, dc, cc, terrain, start, policy, &mut |_, _, _| {})
+}
+
+/// A touchdown of a course at which a supervisor queries its classifiers
+/// ([`course_state`] is `Some`), labelled for every controller by simulation.
+#[derive(Debug, Clone)]
+pub struct QueryState {
+    /// Touchdowns since the course started (0: the start stance).
+    pub touchdown: usize,
+    pub time_s: f64,
+    /// The extended state the classifiers are asked about.
+    pub x: [f64; 19],
+    /// The controller the policy chose there.
+    pub chosen: usize,
+    /// Per controller (gait order): the dataset's trial from a clone of the
+    /// episode at this touchdown, switched to that controller, on the stair
+    /// the state describes (or none, when no stair is ahead).
+    pub outcomes: Vec<TrialResult>,
+}
+
+/// Runs one course like [`run_course`] and labels every queried touchdown
+/// (see [`QueryState`]): the states a supervisor meets on real courses, for
+/// dataset aggregation.
+#[allow(clippy::too_many_arguments)]
+pub fn course_queries(
+    gaits: &Arc<GaitSet>,
+    reference: &Reference,
+    dc: &DatasetConfig,
+    cc: &CourseConfig,
+    terrain: &Terrain,
+    start: &Stance,
+    policy: &Policy,
+) -> (CourseResult, Vec<QueryState>) {
+    let mut out = Vec::new();
+    let mut n = 0usize;
+    let res = run_course_observed(gaits, reference, dc, cc, terrain, start, policy, &mut |ep, td, chosen| {
+        let k = n;
+        n += 1;
+        let Some(x) = course_state(td, &ep.terrain, dc, cc) else { return };
+        let edge = queried_stair(td, &ep.terrain, dc).map(|s| s.x);
+        let outcomes = (0..ep.gaits.gaits.len())
+            .map(|g| {
+                let mut ahead = ep.clone();
+                ahead.switch_gait(g);
+                trial(&mut ahead, edge, reference, dc)
+            })
+            .collect();
+        out.push(QueryState { touchdown: k, time_s: td.time_s, x, chosen, outcomes });
+    });
+    (res, out)
+}
+
+/// The stair a touchdown's extended state describes: the first not yet
+/// climbed by the dataset's rule (hip `climb_margin_m` past its edge).
+fn queried_stair<'a>(td: &Touchdown, terrain: &'a Terrain, dc: &DatasetConfig) -> Option<&'a Stair> {
+    let hip = td.body.hip().0 .0;
+    terrain.stairs.iter().find(|s| hip <= s.x + dc.climb_margin_m)
+}
+
+/// [`run_course`], calling `observe(episode, touchdown, choice)` at every
+/// touchdown before the chosen controller takes over (the episode as it is
+/// at that touchdown, still under the previous controller).
+#[allow(clippy::too_many_arguments)]
+fn run_course_observed(
+    gaits: &Arc<GaitSet>,
+    reference: &Reference,
+    dc: &DatasetConfig,
+    cc: &CourseConfig,
+    terrain: &Terrain,
+    start: &Stance,
+    policy: &Policy,
+    observe: &mut dyn FnMut(&Episode, &Touchdown, usize),
+) -> CourseResult {
     let mut ep =
         Episode::new(gaits.clone(), terrain.clone(), &start.body, Fsm { gait: start.gait, state: 0 }).with_dt(dc.dt_s);
     let td0 = Touchdown { time_s: 0.0, side: Side::Right, body: start.body, ground_y: 0.0 };
     let g0 = decide(&ep, &td0, policy, reference, dc, cc);
+    observe(&ep, &td0, g0);
     ep.switch_gait(g0);
     let mut choices = vec![0usize; gaits.gaits.len()];
     choices[g0] += 1;
@@ -275,6 +350,7 @@ pub fn run_course(
                 let ground_y = ep.terrain.height_at(body.ankle(Side::Right).0);
                 let td = Touchdown { time_s: ep.time, side, body, ground_y };
                 let g = decide(&ep, &td, policy, reference, dc, cc);
+                observe(&ep, &td, g);
                 if g != ep.fsm.gait {
                     switches += 1;
                     ep.switch_gait(g);

@@ -1,0 +1,146 @@
+//! Stage `course_states`: the states a supervisor actually meets on stair
+//! courses, labelled for every controller by simulation (dataset
+//! aggregation, issue 14).
+//!
+//! It runs the supervisor with the classifiers of one method (input
+//! `models`, param `method`) on `courses` random training courses, drawn
+//! from their own seed stream (`course_states/course<c>`), so they are
+//! disjoint from `supervisor_eval`'s evaluation courses
+//! (`supervisor_eval/course<c>`). At every touchdown where the supervisor
+//! queries its classifiers (see `sim::biped::supervisor::course_state`:
+//! stair ahead within the training grid, not mid-climb) it records the
+//! extended state, then labels it for each controller with the dataset's own
+//! trial from a clone of the episode switched to that controller: climb the
+//! stair the state describes, then a stable touchdown, within the look-ahead
+//! horizon. Columns: `meta_course`, `meta_touchdown`, `meta_time_s`,
+//! `meta_chosen` (the supervisor's choice), the 19 features,
+//! `success_<controller>` and `outcome_<controller>_reason` per controller,
+//! and `p_<controller>` (the driving classifier's probability), so a table
+//! of course states reads like the stair dataset and feeds `split` (group by
+//! `meta_course`), `concat` and `gpc_train` unchanged.
+//!
+//! Metrics: `rows`, `courses`, `success_rate_<controller>`,
+//! `accuracy_<controller>` (the driving classifier's, threshold 0.5: every
+//! row is new to it), `chosen_success_rate` (rows where the chosen
+//! controller succeeds) and `oracle_success_rate` (rows where some
+//! controller succeeds).
+
+use std::sync::Arc;
+
+use anyhow::Context;
+use rayon::prelude::*;
+
+use super::params::ParamError;
+use super::stairs_dataset::feature_unit;
+use super::supervisor_eval::{classifier_policies, load_classifier, start_stance, SupervisorEval, SupervisorParams};
+use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
+use crate::data::{self, Table};
+use crate::gp::Method;
+use crate::seed::derive_seed;
+use crate::sim::biped::dataset::{Reason, Reference, FEATURE_NAMES};
+use crate::sim::biped::supervisor::{course_queries, random_course, Policy, QueryState};
+use crate::sim::biped::GaitSet;
+
+crate::stage_params! {
+    pub struct CourseStatesParams {
+        ..supervisor: SupervisorParams;
+        /// The classifiers of this method drive the supervisor (the rest are as in supervisor_eval; `courses` = training courses).
+        method: Method = Method::Ep, unit "";
+    }
+}
+
+pub struct CourseStates;
+
+impl Stage for CourseStates {
+    const KIND: &'static str = "course_states";
+    const VERSION: u32 = 1;
+    const DOC: &'static str =
+        "the states the supervisor queries on random training courses (their own seeds), each labelled for every \
+         controller by simulating the dataset's trial from a clone of that state (dataset aggregation)";
+    type Params = CourseStatesParams;
+    fn inputs() -> Vec<InputDecl> {
+        vec![
+            InputDecl::one("gaits", "the gait file (TOML)"),
+            InputDecl::many("models", "gpc_train model files, one per controller (those of `method` are used)"),
+        ]
+    }
+    fn outputs(_: &CourseStatesParams) -> Vec<OutputDecl> {
+        vec![OutputDecl::dataset("data", "data.parquet", "one row per queried touchdown, labelled per controller")]
+    }
+    fn check(p: &CourseStatesParams) -> Result<(), ParamError> {
+        SupervisorEval::check(&p.supervisor)
+    }
+    fn run(p: &CourseStatesParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
+        let gaits = Arc::new(GaitSet::load(ctx.input("gaits")?)?);
+        let (dc, cc) = p.supervisor.configs();
+        let mut models = Vec::new();
+        for path in ctx.input_list("models") {
+            let c = load_classifier(path)?;
+            if c.method() == p.method.as_str() {
+                models.push((path.display().to_string(), c));
+            }
+        }
+        if models.is_empty() {
+            anyhow::bail!(
+                "input `models`: no `{}` classifier among the {} files",
+                p.method.as_str(),
+                ctx.input_list("models").len()
+            );
+        }
+        let (_, policy) = classifier_policies(models, &gaits)?.into_iter().next().expect("one method");
+        let Policy::Classifiers(bound) = &policy else { unreachable!("classifier policy") };
+        let reference = Reference::build(&gaits, &dc);
+        let start = start_stance(&gaits, &dc)?;
+        let n = p.supervisor.courses;
+        let pb = ctx.progress(n as u64, "courses");
+        let per_course: Vec<Vec<QueryState>> = (0..n)
+            .into_par_iter()
+            .map(|c| {
+                let terrain = random_course(&cc, derive_seed(ctx.seed, &format!("course_states/course{c}")));
+                let (_, q) = course_queries(&gaits, &reference, &dc, &cc, &terrain, &start, &policy);
+                pb.inc(1);
+                q
+            })
+            .collect();
+        pb.finish_and_clear();
+
+        let ng = gaits.gaits.len();
+        let rows: Vec<(usize, &QueryState)> =
+            per_course.iter().enumerate().flat_map(|(c, qs)| qs.iter().map(move |q| (c, q))).collect();
+        let probs: Vec<Vec<f64>> = rows.iter().map(|(_, q)| bound.iter().map(|b| b.p(&q.x)).collect()).collect();
+        let mut t = Table::new()
+            .i64("meta_course", "", rows.iter().map(|(c, _)| *c as i64).collect())
+            .i64("meta_touchdown", "", rows.iter().map(|(_, q)| q.touchdown as i64).collect())
+            .f64("meta_time_s", "s", rows.iter().map(|(_, q)| q.time_s).collect())
+            .str("meta_chosen", rows.iter().map(|(_, q)| gaits.gaits[q.chosen].name.clone()).collect());
+        for (f, name) in FEATURE_NAMES.iter().enumerate() {
+            t = t.f64(name, feature_unit(name), rows.iter().map(|(_, q)| q.x[f]).collect());
+        }
+        let ok = |q: &QueryState, g: usize| q.outcomes[g].reason == Reason::Success;
+        let mut m = Metrics::new();
+        let nr = rows.len().max(1) as f64;
+        for g in 0..ng {
+            let name = &gaits.gaits[g].name;
+            t = t
+                .bool(&format!("success_{name}"), rows.iter().map(|(_, q)| ok(q, g)).collect())
+                .str(
+                    &format!("outcome_{name}_reason"),
+                    rows.iter().map(|(_, q)| q.outcomes[g].reason.as_str().to_string()).collect(),
+                )
+                .f64(&format!("p_{name}"), "1", probs.iter().map(|p| p[g]).collect());
+            let succ = rows.iter().filter(|(_, q)| ok(q, g)).count();
+            let right = rows.iter().zip(&probs).filter(|((_, q), p)| (p[g] > 0.5) == ok(q, g)).count();
+            m.insert(format!("success_rate_{name}"), succ as f64 / nr);
+            m.insert(format!("accuracy_{name}"), right as f64 / nr);
+        }
+        m.insert("rows".into(), rows.len() as f64);
+        m.insert("courses".into(), n as f64);
+        m.insert("chosen_success_rate".into(), rows.iter().filter(|(_, q)| ok(q, q.chosen)).count() as f64 / nr);
+        m.insert(
+            "oracle_success_rate".into(),
+            rows.iter().filter(|(_, q)| (0..ng).any(|g| ok(q, g))).count() as f64 / nr,
+        );
+        data::write_parquet(ctx.output("data")?, &t, &ctx.file_meta()).context("writing the course states")?;
+        Ok(m)
+    }
+}

@@ -1,0 +1,80 @@
+//! Stage `gpc_eval`: a trained `gpc_train` model scored on another table,
+//! without refitting (e.g. the grid-trained classifiers on held-out course
+//! states). Reports `test_rows`, `test_accuracy`, `test_info_bits`,
+//! `test_brier` as `gpc_train` does for its test input, and
+//! `test_majority`, the accuracy of always predicting the table's more
+//! common class (the baseline an accuracy must beat). Name instances that
+//! score course states so that their stage name contains `course`.
+
+use anyhow::bail;
+
+use super::gpc_train::{feature_rows, labels_any, scores};
+use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
+use crate::data::{self, Table};
+use crate::gp::{GpcModel, Method};
+
+crate::stage_params! {
+    pub struct GpcEvalParams {
+        /// The label the model predicts (checked against the model file; a matrix key like `gpc_train`'s).
+        label: String, unit "";
+        /// The model's method (checked against the model file).
+        method: Method = Method::Laplace, unit "";
+    }
+}
+
+pub struct GpcEval;
+
+impl Stage for GpcEval {
+    const KIND: &'static str = "gpc_eval";
+    const VERSION: u32 = 1;
+    const DOC: &'static str =
+        "a trained GP classifier scored on another table: accuracy (and the majority-class baseline), bits, Brier";
+    type Params = GpcEvalParams;
+    fn inputs() -> Vec<InputDecl> {
+        vec![
+            InputDecl::one("model", "a gpc_train model file"),
+            InputDecl::one("data", "table with the model's feature columns and its label"),
+        ]
+    }
+    fn outputs(_: &GpcEvalParams) -> Vec<OutputDecl> {
+        vec![OutputDecl::dataset("predictions", "predictions.parquet", "row, label, probability")]
+    }
+    fn run(p: &GpcEvalParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
+        let mpath = ctx.input("model")?;
+        let model = GpcModel::load(mpath)?;
+        if model.label != p.label || model.method != p.method.as_str() {
+            bail!(
+                "{}: the model predicts `{}` with `{}`, but the stage's params say label `{}`, method `{}`",
+                mpath.display(),
+                model.label,
+                model.method,
+                p.label,
+                p.method.as_str()
+            );
+        }
+        let path = ctx.input("data")?;
+        let df = data::read_table(path)?;
+        let x = feature_rows(&df, path, &model.features)?;
+        let y = labels_any(&df, path, &p.label)?;
+        if x.is_empty() {
+            bail!("{}: no rows to score", path.display());
+        }
+        let prob = model.predict_proba(&x);
+        let s = scores(&prob, &y);
+        let pos = y.iter().filter(|v| **v > 0.0).count();
+        let mut m = Metrics::new();
+        m.insert("test_rows".into(), x.len() as f64);
+        m.insert("test_accuracy".into(), s.accuracy);
+        m.insert("test_info_bits".into(), s.info_bits);
+        m.insert("test_brier".into(), s.brier);
+        m.insert("test_majority".into(), pos.max(x.len() - pos) as f64 / x.len() as f64);
+        m.insert("test_positive_rate".into(), pos as f64 / x.len() as f64);
+        let t = Table::new().i64("row", "", (0..x.len() as i64).collect()).f64("label", "", y).f64(
+            "probability",
+            "1",
+            prob,
+        );
+        data::write_parquet(ctx.output("predictions")?, &t, &ctx.file_meta())?;
+        Ok(m)
+    }
+}
