@@ -181,3 +181,39 @@ fn successes_keep_walking_after_their_success_touchdown() {
     }
     assert!(checked >= 4, "only {checked} successes to check");
 }
+
+/// The trials of one stance and distance at several heights share their run
+/// up to the stair (`stair_trials`): each result is the separate
+/// `stair_trial`'s, bit for bit, whether the run falls before the stair, is
+/// far from it (2.5 m) or starts next to it (0.1 m).
+#[test]
+fn shared_run_up_to_the_stair_gives_each_height_its_own_trial_bit_for_bit() {
+    use gaitlab::sim::biped::dataset::{self as ds, TrialResult};
+    let p = small(1);
+    let prep = Prepared::new(&p, 2008, gaits());
+    let heights = [0.03, 0.12, 0.21, 0.30];
+    let bits = |r: &TrialResult| {
+        (r.reason, r.time_s.to_bits(), r.distance_m.to_bits(), r.climbed, r.stable_distance.to_bits())
+    };
+    let mut compared = 0;
+    let mut stepped_total = 0.0;
+    let mut separate_total = 0.0;
+    for st in &prep.stances {
+        for delta in [0.1, 1.3, 2.5] {
+            for g in 0..prep.gaits.gaits.len() {
+                let (shared, stepped) =
+                    ds::stair_trials(&prep.gaits, &prep.reference, &prep.cfg, &st.body, delta, &heights, g);
+                assert_eq!(shared.len(), heights.len());
+                for (r, &h) in shared.iter().zip(&heights) {
+                    let alone = ds::stair_trial(&prep.gaits, &prep.reference, &prep.cfg, &st.body, delta, h, g);
+                    assert_eq!(bits(r), bits(&alone), "stance {}, δ {delta}, h {h}, gait {g}", st.source);
+                    separate_total += alone.time_s;
+                    compared += 1;
+                }
+                stepped_total += stepped;
+            }
+        }
+    }
+    assert_eq!(compared, prep.stances.len() * 3 * 3 * heights.len());
+    assert!(stepped_total < separate_total, "{stepped_total} stepped against {separate_total} separately");
+}

@@ -106,22 +106,66 @@ impl Prepared {
 
     /// Simulates one shard (every row × every controller), in row order.
     pub fn shard(&self, k: usize, shards: usize, on_episode: &(dyn Fn() + Sync)) -> (Table, Vec<Vec<TrialResult>>) {
+        let (t, per_row, _) = self.shard_stepped(k, shards, on_episode);
+        (t, per_row)
+    }
+
+    /// [`Prepared::shard`], and the simulated seconds actually stepped: the
+    /// rows of one stance and distance (heights, consecutive in row order)
+    /// share the run up to the stair (`ds::stair_trials`), so this is less
+    /// than the trials' summed time.
+    pub fn shard_stepped(
+        &self,
+        k: usize,
+        shards: usize,
+        on_episode: &(dyn Fn() + Sync),
+    ) -> (Table, Vec<Vec<TrialResult>>, f64) {
         let rows: Vec<usize> = self.shard_rows(k, shards).collect();
         let dist = self.cfg.distance_grid();
         let hgt = self.cfg.height_grid();
         let (nd, nh) = (self.cfg.distances, self.cfg.heights);
         let ng = self.gaits.gaits.len();
-        let jobs: Vec<(usize, usize)> = rows.iter().flat_map(|&r| (0..ng).map(move |g| (r, g))).collect();
-        let results: Vec<TrialResult> = jobs
+        // Runs of consecutive rows with the same (stance, distance), within the shard.
+        let mut groups: Vec<std::ops::Range<usize>> = Vec::new();
+        for (n, &r) in rows.iter().enumerate() {
+            match groups.last_mut() {
+                Some(g) if rows[g.start] / nh == r / nh => g.end = n + 1,
+                _ => groups.push(n..n + 1),
+            }
+        }
+        let jobs: Vec<(std::ops::Range<usize>, usize)> =
+            groups.iter().flat_map(|rg| (0..ng).map(move |g| (rg.clone(), g))).collect();
+        let done: Vec<(Vec<TrialResult>, f64)> = jobs
             .par_iter()
-            .map(|&(r, g)| {
-                let (s, i, j) = (r / (nd * nh), (r / nh) % nd, r % nh);
-                let out =
-                    ds::stair_trial(&self.gaits, &self.reference, &self.cfg, &self.stances[s].body, dist[i], hgt[j], g);
-                on_episode();
+            .map(|(rg, g)| {
+                let r0 = rows[rg.start];
+                let (s, i) = (r0 / (nd * nh), (r0 / nh) % nd);
+                let heights: Vec<f64> = rows[rg.clone()].iter().map(|&r| hgt[r % nh]).collect();
+                let out = ds::stair_trials(
+                    &self.gaits,
+                    &self.reference,
+                    &self.cfg,
+                    &self.stances[s].body,
+                    dist[i],
+                    &heights,
+                    *g,
+                );
+                for _ in &heights {
+                    on_episode();
+                }
                 out
             })
             .collect();
+        let stepped = done.iter().map(|d| d.1).sum::<f64>();
+        // Back to row-major (row, gait) order.
+        let mut results: Vec<TrialResult> = Vec::with_capacity(rows.len() * ng);
+        for (gi, rg) in groups.iter().enumerate() {
+            for n in 0..rg.len() {
+                for g in 0..ng {
+                    results.push(done[gi * ng + g].0[n]);
+                }
+            }
+        }
         let per_row: Vec<Vec<TrialResult>> = results.chunks(ng).map(|c| c.to_vec()).collect();
 
         let mut feats: Vec<Vec<f64>> = vec![Vec::with_capacity(rows.len()); FEATURE_NAMES.len()];
@@ -171,7 +215,7 @@ impl Prepared {
                         .collect(),
                 );
         }
-        (t, per_row)
+        (t, per_row, stepped)
     }
 }
 
@@ -259,13 +303,14 @@ impl Stage for StairsDataset {
         let rows = prep.shard_rows(k, n).len();
         let pb = ctx.progress((rows * prep.gaits.gaits.len()) as u64, &format!("shard {}/{n}, episodes", k + 1));
         let inc = || pb.inc(1);
-        let (t, results) = prep.shard(k, n, &inc);
+        let (t, results, stepped) = prep.shard_stepped(k, n, &inc);
         pb.finish_and_clear();
         data::write_parquet(&data::shard_path(ctx.output("data")?, k), &t, &ctx.file_meta())
             .with_context(|| format!("writing shard {k} of the stair dataset"))?;
         let mut m = Metrics::new();
         m.insert("rows".into(), rows as f64);
         m.insert("sim_seconds".into(), results.iter().flatten().map(|r| r.time_s).sum());
+        m.insert("stepped_seconds".into(), stepped);
         for (g, gait) in prep.gaits.gaits.iter().enumerate() {
             let count = |reason| results.iter().filter(|r| r[g].reason == reason).count() as f64;
             m.insert(format!("successes_{}", gait.name), count(ds::Reason::Success));
@@ -300,6 +345,8 @@ fn totals(shards: &[Metrics], gaits: &GaitSet) -> Metrics {
     m.insert("rows".into(), rows);
     m.insert("episodes".into(), rows * gaits.gaits.len() as f64);
     m.insert("sim_seconds".into(), sum("sim_seconds"));
+    // Physics actually stepped: trials that share their run up to the stair count it once.
+    m.insert("stepped_seconds".into(), sum("stepped_seconds"));
     for gait in &gaits.gaits {
         let n = &gait.name;
         m.insert(format!("success_rate_{n}"), sum(&format!("successes_{n}")) / rows.max(1.0));

@@ -412,8 +412,21 @@ pub struct TrialResult {
 /// decides success (module docs): `edge` is the stair to climb, or `None` to
 /// ask only for a stable gait (at any touchdown after the first).
 pub fn trial(ep: &mut Episode, edge: Option<f64>, reference: &Reference, cfg: &DatasetConfig) -> TrialResult {
-    let t0 = ep.time;
-    let x0 = ep.hip().0;
+    let (t0, x0) = (ep.time, ep.hip().0);
+    trial_from(ep, edge, reference, cfg, t0, x0)
+}
+
+/// [`trial`] of a run that started at time `t0` with its hip at `x0`, `ep`
+/// being a state of it in which `climbed` is still false (the hip not past
+/// the edge).
+fn trial_from(
+    ep: &mut Episode,
+    edge: Option<f64>,
+    reference: &Reference,
+    cfg: &DatasetConfig,
+    t0: f64,
+    x0: f64,
+) -> TrialResult {
     let g = ep.fsm.gait;
     let mut climbed = edge.is_none();
     let mut best = f64::INFINITY;
@@ -469,6 +482,75 @@ pub fn stair_trial(
     let mut ep =
         Episode::new(gaits.clone(), Terrain::single(edge, h), body, Fsm { gait: g, state: 0 }).with_dt(cfg.dt_s);
     trial(&mut ep, Some(edge), reference, cfg)
+}
+
+/// How far (m) every link's bounding box must stay behind the stair edge
+/// for the stair's height not to matter yet: rapier pairs colliders whose
+/// boxes, fattened by 0.04 m each (its broad-phase skin) and the 0.02 m
+/// prediction distance, overlap; 0.25 m leaves more than twice that.
+pub const STAIR_CLEAR_M: f64 = 0.25;
+
+/// [`stair_trial`] at each of `heights` (same stance, δ and gait), bit for
+/// bit: the run is simulated once while every link is at least
+/// [`STAIR_CLEAR_M`] before the edge (until then the stair's collider is
+/// paired with nothing, so its height cannot enter the step; a fall or
+/// timeout there is every height's outcome), then a copy of it per height
+/// continues with that height's stair. Also returns the simulated seconds
+/// actually stepped.
+pub fn stair_trials(
+    gaits: &Arc<GaitSet>,
+    reference: &Reference,
+    cfg: &DatasetConfig,
+    body: &BodyState,
+    delta: f64,
+    heights: &[f64],
+    g: usize,
+) -> (Vec<TrialResult>, f64) {
+    let Some(&h0) = heights.first() else { return (Vec::new(), 0.0) };
+    let edge = body.toe(Side::Right).0 + delta;
+    let mut ep =
+        Episode::new(gaits.clone(), Terrain::single(edge, h0), body, Fsm { gait: g, state: 0 }).with_dt(cfg.dt_s);
+    let (t0, x0) = (ep.time, ep.hip().0);
+    // The common part: as `trial_from`'s loop, in which no touchdown can
+    // count as climbed while the body is clear of the edge.
+    let mut ended = None;
+    while ep.time < t0 + cfg.horizon_s - 1e-9 {
+        if !ep.clear_of(edge, STAIR_CLEAR_M) {
+            break;
+        }
+        if let StepEvent::Fall(_) = ep.step() {
+            ended = Some(Reason::Fall);
+            break;
+        }
+    }
+    if ended.is_none() && ep.time >= t0 + cfg.horizon_s - 1e-9 {
+        ended = Some(Reason::Timeout);
+    }
+    let common = ep.time - t0;
+    if let Some(reason) = ended {
+        let r = TrialResult {
+            reason,
+            time_s: ep.time - t0,
+            distance_m: ep.hip().0 - x0,
+            climbed: false,
+            stable_distance: f64::INFINITY,
+        };
+        return (vec![r; heights.len()], common);
+    }
+    let mut stepped = common;
+    let out = heights
+        .iter()
+        .map(|&h| {
+            let mut e = ep.clone();
+            if h != h0 {
+                e.move_terrain(Terrain::single(edge, h));
+            }
+            let r = trial_from(&mut e, Some(edge), reference, cfg, t0, x0);
+            stepped += e.time - ep.time;
+            r
+        })
+        .collect();
+    (out, stepped)
 }
 
 #[cfg(test)]

@@ -68,6 +68,8 @@ pub struct Episode {
     soft_bodies: SoftBodySet,
     ccd: CCDSolver,
     links: [RigidBodyHandle; LINKS],
+    /// The terrain's boxes, in [`Terrain::boxes`] order.
+    terrain_colliders: Vec<ColliderHandle>,
     pub gaits: Arc<GaitSet>,
     pub terrain: Terrain,
     pub fsm: Fsm,
@@ -88,6 +90,13 @@ fn v2(x: f64, y: f64) -> Vector {
     Vector::new(x as f32, y as f32)
 }
 
+/// Half extents and centre of the collider of a terrain box (x0, x1, top):
+/// 1 m deep below its top.
+fn terrain_box((x0, x1, top): (f64, f64, f64)) -> (Vector, Vector) {
+    let depth = 1.0;
+    (v2((x1 - x0) / 2.0, depth / 2.0), v2((x0 + x1) / 2.0, top - depth / 2.0))
+}
+
 impl Episode {
     /// A biped in state `body` on `terrain`, its controller at `fsm` (just
     /// entered: the state timer starts at 0).
@@ -99,14 +108,15 @@ impl Episode {
         let ground_groups = InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
 
         let ground = bodies.insert(RigidBodyBuilder::fixed());
-        for (x0, x1, top) in terrain.boxes() {
-            let depth = 1.0;
-            let c = ColliderBuilder::cuboid(((x1 - x0) / 2.0) as f32, (depth / 2.0) as f32)
-                .translation(v2((x0 + x1) / 2.0, top - depth / 2.0))
+        let mut terrain_colliders = Vec::new();
+        for b in terrain.boxes() {
+            let (half, centre) = terrain_box(b);
+            let c = ColliderBuilder::cuboid(half.x, half.y)
+                .translation(centre)
                 .friction(FRICTION)
                 .collision_groups(ground_groups)
                 .user_data(0);
-            colliders.insert_with_parent(c, ground, &mut bodies);
+            terrain_colliders.push(colliders.insert_with_parent(c, ground, &mut bodies));
         }
 
         let mut links = [RigidBodyHandle::invalid(); LINKS];
@@ -157,6 +167,7 @@ impl Episode {
             soft_bodies: SoftBodySet::new(),
             ccd: CCDSolver::new(),
             links,
+            terrain_colliders,
             gaits,
             terrain,
             fsm,
@@ -175,6 +186,37 @@ impl Episode {
         self.dt = dt;
         self.params.dt = dt as f32;
         self
+    }
+
+    /// Moves the terrain's boxes to those of `terrain`, which must have as
+    /// many boxes (stairs at other heights, say). Only the colliders that
+    /// change are touched. Meant for a stair far ahead of the body (see
+    /// [`Episode::clear_of`]): until the body comes near it, the step does not
+    /// depend on where the stair is.
+    pub fn move_terrain(&mut self, terrain: Terrain) {
+        let boxes = terrain.boxes();
+        assert_eq!(boxes.len(), self.terrain_colliders.len(), "move_terrain: the box count must not change");
+        for (b, h) in boxes.into_iter().zip(&self.terrain_colliders) {
+            let (half, centre) = terrain_box(b);
+            let c = &mut self.colliders[*h];
+            if c.shape().as_cuboid().map(|q| q.half_extents) != Some(half) {
+                c.set_shape(SharedShape::cuboid(half.x, half.y));
+            }
+            if c.position_wrt_parent().map(|p| p.translation) != Some(centre) {
+                c.set_translation_wrt_parent(centre);
+            }
+        }
+        self.terrain = terrain;
+    }
+
+    /// Every link's bounding box ends at least `margin` metres before `x`.
+    pub fn clear_of(&self, x: f64, margin: f64) -> bool {
+        self.links.iter().enumerate().all(|(i, h)| {
+            let rb = &self.bodies[*h];
+            let (hx, hy) = HALF_EXTENTS[i];
+            let a = rb.rotation().angle() as f64;
+            rb.translation().x as f64 + a.cos().abs() * hx + a.sin().abs() * hy < x - margin
+        })
     }
 
     /// The body's state, read from rapier (each body's origin is its COM).
