@@ -2,6 +2,9 @@
 //! (world construction included), and one simulated second of each gait on
 //! flat ground from its steady gait (10 s after the start state).
 //!
+//! Then the same stance and gait at 10 stair heights with their shared run
+//! up to the stair, as `stairs_dataset` simulates them.
+//!
 //! `cargo bench --bench sim`. Throughput is in physics steps (1 ms of
 //! simulated time each): criterion's "elem/s" divided by 1000 is simulated
 //! seconds per wall second on one core.
@@ -84,6 +87,25 @@ fn bench(c: &mut Criterion) {
             t
         })
     });
+
+    // The dataset's unit of work: the same stance, δ and gait at the paper's
+    // 10 heights, sharing the run up to the stair (`stair_trials`);
+    // throughput in the trials' summed steps, as `sim_seconds` counts them.
+    let heights = DatasetConfig::default().height_grid();
+    let shared = || ds::stair_trials(&gaits, &reference, &cfg, &stances[0].body, 1.0, &heights, high);
+    let (rs, stepped) = shared();
+    let steps: u64 = rs.iter().map(|r| (r.time_s / DT).round() as u64).sum();
+    g.throughput(Throughput::Elements(steps));
+    g.bench_function(
+        format!("stair_trials_high_step_10_heights_{}ms_stepped_{}ms", steps, (stepped / DT).round()),
+        |b| {
+            b.iter(|| {
+                let t = shared();
+                assert_eq!(t.0.len(), heights.len());
+                t
+            })
+        },
+    );
     g.finish();
 }
 
