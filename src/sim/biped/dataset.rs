@@ -485,9 +485,13 @@ pub fn stair_trial(
 }
 
 /// How far (m) every link's bounding box must stay behind the stair edge
-/// for the stair's height not to matter yet: rapier pairs colliders whose
-/// boxes, fattened by 0.04 m each (its broad-phase skin) and the 0.02 m
-/// prediction distance, overlap; 0.25 m leaves more than twice that.
+/// for the stair's height not to matter yet. rapier 0.36's broad phase
+/// pairs two colliders when their tree leaves overlap: each leaf is the
+/// collider's box grown by half the prediction distance (0.01 m) and a
+/// 0.04 m skin, and a moving collider's leaf is refitted only when its box
+/// leaves it, so it can reach twice the skin ahead. A link can be paired
+/// with the stair only within 0.01 + 0.08 + 0.01 + 0.04 = 0.14 m of the
+/// edge; 0.25 m keeps a margin over that.
 pub const STAIR_CLEAR_M: f64 = 0.25;
 
 /// [`stair_trial`] at each of `heights` (same stance, δ and gait), bit for
