@@ -316,9 +316,9 @@ fn every_section_appears_with_tables_from_its_inputs() {
     assert!(lines.contains(&"| walk | this run | 0.9300 | 0.9000 | 0.9200 | 0.8900 |"));
     assert!(lines.contains(&"| slow walk | this run | 0.8800 | 0.8500 | 0.8700 | 0.8400 |"));
     assert!(lines.contains(&"| high step | this run | 0.8300 | 0.8000 | 0.8200 | 0.7900 |"));
-    assert!(
-        lines.contains(&"| walk | EP | 400 | 400 | -250.50 | 0.500 | 0.0800 | 0.800 | 3.000 | 20 | 0.9100 ± 0.0200 |")
-    );
+    assert!(lines.contains(
+        &"| walk | EP | `gpc` | 400 | 400 | -250.50 | 0.500 | 0.0800 | 0.800 | 3.000 | 20 | 0.9100 ± 0.0200 |"
+    ));
     // supervisor: the courses table, in the policies' order (walk: 2 × 5 + (2+3+4+0+1+2+3+4) = 29 stairs over 10
     // courses; 2 of 10 completed: Wilson [0.057, 0.510])
     let i = lines.iter().position(|l| l.starts_with("| policy | courses |")).unwrap();

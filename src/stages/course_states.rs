@@ -15,7 +15,7 @@
 //! horizon. Columns: `meta_course`, `meta_touchdown`, `meta_time_s`,
 //! `meta_chosen` (the supervisor's choice), the 19 features,
 //! `success_<controller>` and `outcome_<controller>_reason` per controller,
-//! and `p_<controller>` (the driving classifier's probability), so a table
+//! and `meta_p_<controller>` (the driving classifier's probability), so a table
 //! of course states reads like the stair dataset and feeds `split` (group by
 //! `meta_course`), `concat` and `gpc_train` unchanged.
 //!
@@ -127,7 +127,7 @@ impl Stage for CourseStates {
                     &format!("outcome_{name}_reason"),
                     rows.iter().map(|(_, q)| q.outcomes[g].reason.as_str().to_string()).collect(),
                 )
-                .f64(&format!("p_{name}"), "1", probs.iter().map(|p| p[g]).collect());
+                .f64(&format!("meta_p_{name}"), "1", probs.iter().map(|p| p[g]).collect());
             let succ = rows.iter().filter(|(_, q)| ok(q, g)).count();
             let right = rows.iter().zip(&probs).filter(|((_, q), p)| (p[g] > 0.5) == ok(q, g)).count();
             m.insert(format!("success_rate_{name}"), succ as f64 / nr);

@@ -86,6 +86,10 @@ crate::stage_params! {
         distance_min_m: f64 = 0.10, unit "m";
         /// Farthest stair distance of that grid; farther stairs are queried at this distance.
         distance_max_m: f64 = 2.5, unit "m";
+        /// Appended to each classifier policy's name (`ep` → `ep<suffix>`), to tell supervisors apart in one report (e.g. `_agg`).
+        policy_suffix: String = String::new(), unit "";
+        /// Also run each single controller and the oracle (off: the classifier policies only).
+        baselines: bool = true, unit "";
     }
 }
 
@@ -335,10 +339,18 @@ impl Stage for SupervisorEval {
         for path in ctx.input_list("models") {
             models.push((path.display().to_string(), load_classifier(path)?));
         }
-        let mut policies: Vec<(String, Policy)> =
-            (0..gaits.gaits.len()).map(|g| (gaits.gaits[g].name.clone(), Policy::Single(g))).collect();
-        policies.extend(classifier_policies(models, &gaits)?);
-        policies.push(("oracle".into(), Policy::Oracle));
+        let mut policies: Vec<(String, Policy)> = Vec::new();
+        if p.baselines {
+            policies.extend((0..gaits.gaits.len()).map(|g| (gaits.gaits[g].name.clone(), Policy::Single(g))));
+        }
+        let first_classifier = policies.len();
+        policies.extend(
+            classifier_policies(models, &gaits)?.into_iter().map(|(m, pol)| (format!("{m}{}", p.policy_suffix), pol)),
+        );
+        let methods = first_classifier..policies.len();
+        if p.baselines {
+            policies.push(("oracle".into(), Policy::Oracle));
+        }
 
         let reference = Reference::build(&gaits, &dc);
         let start = start_stance(&gaits, &dc)?;
@@ -358,8 +370,6 @@ impl Stage for SupervisorEval {
                 table.push(c, name, &courses[c], r);
             }
         }
-        let ng = gaits.gaits.len();
-        let methods = ng..policies.len() - 1;
         for i in methods.clone() {
             for j in (i + 1)..methods.end {
                 m.extend(paired_metrics(&policies[i].0, &policies[j].0, &results[i], &results[j]));

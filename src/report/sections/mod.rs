@@ -113,6 +113,8 @@ pub fn classifier_of(stage: &str, params: Option<&serde_json::Value>) -> Option<
 enum MetricsKind {
     GpcTrain,
     GpcCv,
+    /// `gpc_eval`: a trained classifier scored on another table.
+    GpcEval,
     Supervisor,
     PolicyEval(Task),
     Other,
@@ -123,6 +125,8 @@ fn metrics_kind(m: &BTreeMap<String, f64>) -> MetricsKind {
         MetricsKind::GpcTrain
     } else if m.contains_key("cv_accuracy_mean") {
         MetricsKind::GpcCv
+    } else if m.contains_key("test_majority") && m.contains_key("test_accuracy") {
+        MetricsKind::GpcEval
     } else if m.keys().any(|k| k.starts_with("completion_rate_")) {
         MetricsKind::Supervisor
     } else if m.contains_key(Task::Stepping.metric()) {

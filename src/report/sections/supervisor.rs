@@ -33,10 +33,12 @@ impl PolicyRow {
     }
 }
 
-/// `ep` → `supervisor (EP)`; controllers as [`display`].
+/// `ep` → `supervisor (EP)`, `ep_agg` → `supervisor (EP, aggregated)`
+/// (the classifiers retrained with course states); controllers as [`display`].
 fn policy_display(p: &str) -> String {
     match p {
         "ep" | "laplace" => format!("supervisor ({})", method_display(p)),
+        "ep_agg" | "laplace_agg" => format!("supervisor ({}, aggregated)", method_display(&p[..p.len() - 4])),
         other => display(other),
     }
 }
@@ -50,7 +52,9 @@ fn policy_rank(p: &str) -> (usize, String) {
         "high_step" => 2,
         "ep" => 4,
         "laplace" => 5,
-        "oracle" => 6,
+        "ep_agg" => 6,
+        "laplace_agg" => 7,
+        "oracle" => 8,
         _ => 3,
     };
     (r, p.to_string())
@@ -118,6 +122,7 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
             }
         }
         paired.extend(paired_line(m, "ep", "laplace"));
+        paired.extend(paired_line(m, "ep_agg", "laplace_agg"));
     }
     for c in &b.inputs.courses {
         let mut by: BTreeMap<(usize, String), (usize, usize, Vec<f64>, usize)> = BTreeMap::new();
