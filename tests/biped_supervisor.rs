@@ -172,3 +172,40 @@ fn the_oracle_climbs_a_stair_the_walk_cannot() {
         assert!(oracle[c].choices[2] > 0, "course {c}: the oracle never chose the high step: {:?}", oracle[c]);
     }
 }
+
+/// Course states (dataset aggregation) are labelled by simulation, per
+/// controller: walking at a 15 cm stair, some queried touchdown is labelled
+/// differently for the walk and the high step; and with the gait file's
+/// order reversed, the same touchdowns get the same labels under the
+/// controllers' new positions (a label follows its controller, not a column).
+#[test]
+fn course_states_are_labelled_per_controller_by_simulation() {
+    use gaitlab::sim::biped::dataset::Reason;
+    use gaitlab::sim::biped::supervisor::{course_queries, QueryState};
+    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
+    let cc = CourseConfig { horizon_s: 8.0, ..CourseConfig::default() };
+    let course = Terrain::with_stairs(vec![Stair { x: 2.5, h: 0.15 }]);
+    let gaits = Arc::new(GaitSet::builtin());
+    let reference = Reference::build(&gaits, &dc);
+    let start = start_stance(&gaits, &dc).unwrap();
+    let (_, rows) = course_queries(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Single(0));
+    assert!(rows.len() >= 2, "{} queried touchdowns", rows.len());
+    assert_eq!(rows[0].touchdown, 0, "the start stance is queried");
+    let ok = |r: &QueryState, g: usize| r.outcomes[g].reason == Reason::Success;
+    assert!(rows.iter().any(|r| ok(r, 2) != ok(r, 0)), "walk and high step labelled alike everywhere");
+
+    // Reverse the gait file: walk becomes index 2, high step index 0.
+    let mut rev = GaitSet::builtin();
+    rev.gaits.reverse();
+    let rev = Arc::new(rev);
+    let reference_r = Reference::build(&rev, &dc);
+    let start_r = gaitlab::sim::biped::dataset::Stance { gait: 2, ..start.clone() };
+    let (_, rows_r) = course_queries(&rev, &reference_r, &dc, &cc, &course, &start_r, &Policy::Single(2));
+    assert_eq!(rows.len(), rows_r.len());
+    for (a, b) in rows.iter().zip(&rows_r) {
+        assert_eq!(a.x, b.x);
+        for g in 0..3 {
+            assert_eq!(a.outcomes[g].reason, b.outcomes[2 - g].reason, "touchdown {} controller {g}", a.touchdown);
+        }
+    }
+}
