@@ -95,12 +95,22 @@ pub fn subst(s: &str, env: &Env) -> Result<String, TemplateError> {
     Ok(out)
 }
 
-/// One list element: every value of its `{A..B}` range (at most one), or just itself.
+/// One list element: every value of its `{A..B}` range (at most one, in any
+/// of its `{…}`; the others are substituted as usual), or just itself.
 pub fn subst_list_item(s: &str, env: &Env) -> Result<Vec<String>, TemplateError> {
-    let Some(open) = s.find('{').filter(|&o| s[o..].find('}').is_some_and(|c| s[o..o + c].contains(".."))) else {
+    let mut range = None;
+    let mut from = 0;
+    while let Some(o) = s[from..].find('{').map(|o| from + o) {
+        let Some(c) = s[o..].find('}').map(|c| o + c) else { break };
+        if s[o + 1..c].contains("..") {
+            range = Some((o, c));
+            break;
+        }
+        from = c + 1;
+    }
+    let Some((open, close)) = range else {
         return Ok(vec![subst(s, env)?]);
     };
-    let close = open + s[open..].find('}').expect("checked");
     let (a, b) = s[open + 1..close].split_once("..").expect("checked");
     let (a, b) = (eval(a, env)?, eval(b, env)?);
     (a..=b).map(|k| subst(&format!("{}{k}{}", &s[..open], &s[close + 1..]), env)).collect::<Result<Vec<_>, _>>()
@@ -143,6 +153,9 @@ mod tests {
             ["step_data1.data", "step_data2.data", "step_data3.data"]
         );
         assert_eq!(subst_list_item("d{i..i}.x", &env(2)).unwrap(), ["d2.x"]);
+        // a range after another expression
+        let env2 = Env::from([("g".to_string(), 4), ("i".to_string(), 3)]);
+        assert_eq!(subst_list_item("w_g{g}_d{2..i}.x", &env2).unwrap(), ["w_g4_d2.x", "w_g4_d3.x"]);
         assert!(subst_list_item("d{3..i}.x", &env(2)).unwrap().is_empty());
         assert_eq!(subst_value(&toml::Value::String("{i}".into()), &env(4)).unwrap(), toml::Value::Integer(4));
         assert_eq!(
