@@ -56,6 +56,7 @@ fn is_learner(kind: &str) -> bool {
 fn evals(b: &Builder<'_>, task: Task) -> Vec<Eval> {
     b.metrics_of(MetricsKind::PolicyEval(task))
         .into_iter()
+        .filter(|m| !super::learner_settings::is_tuning(m))
         .map(|m| {
             let get = |k: &str| m.metrics.get(k).copied();
             let iteration = get("iteration").unwrap_or(0.0).round() as i64;
@@ -342,7 +343,7 @@ pub(super) fn learning(b: &mut Builder, task: Task) -> Result<(), ReportError> {
     let grids: Vec<&GridTable> = inputs.grids.iter().filter(|g| g.task == task).collect();
     let mut sections: Vec<&SectionsTable> = inputs.sections.iter().filter(|s| s.task == task).collect();
     let curves: Vec<&Curve> = inputs.curves.iter().filter(|c| c.task == task).collect();
-    let has_evals = !b.metrics_of(MetricsKind::PolicyEval(task)).is_empty();
+    let has_evals = b.metrics_of(MetricsKind::PolicyEval(task)).iter().any(|m| !super::learner_settings::is_tuning(m));
     if grids.is_empty() && sections.is_empty() && curves.is_empty() && !has_evals {
         return Ok(());
     }

@@ -18,6 +18,7 @@
 mod calibration;
 mod classifiers;
 mod inputs;
+mod learner_settings;
 mod learning;
 mod other_metrics;
 mod stair_dataset;
@@ -192,6 +193,7 @@ pub fn build(inputs: &Inputs, opts: &Options) -> Result<Report, ReportError> {
     for task in [Task::Stepping, Task::Walking] {
         learning::learning(&mut b, task)?;
     }
+    learner_settings::learner_settings(&mut b);
     other_metrics::other_metrics(&mut b);
     let mut head = format!("# {}\n\n", opts.title);
     head.push_str(

@@ -1,0 +1,102 @@
+//! Learner settings compared on tuning seeds (`pipelines/tune_learning.toml`):
+//! every `policy_eval` of a learner on the `tuning` episodes, grouped by
+//! setting (the stage's family name without its `_eval<i>` suffix) and
+//! iteration, mean and 95 % t-interval over learner seeds. These runs are
+//! kept out of the learning section, which reports the `evaluation`
+//! episodes.
+
+use std::collections::BTreeMap;
+
+use super::super::markdown::{count, fixed, MdTable};
+use super::super::stats::mean_ci95;
+use super::{Builder, MetricsKind, StageMetrics, Task};
+
+/// A `policy_eval` run on the tuning episodes.
+pub(super) fn is_tuning(m: &StageMetrics) -> bool {
+    m.params.as_ref().and_then(|p| p.get("episode_set")).and_then(|v| v.as_str()) == Some("tuning")
+}
+
+/// `walk_g4_a0_eval3@101` → `walk_g4_a0`.
+fn setting_of(stage: &str) -> String {
+    let base = stage.split_once('@').map_or(stage, |(b, _)| b);
+    match base.rfind("_eval") {
+        Some(i) if base[i + 5..].chars().all(|c| c.is_ascii_digit()) => base[..i].to_string(),
+        _ => base.to_string(),
+    }
+}
+
+pub(super) fn learner_settings(b: &mut Builder) {
+    let mut any = false;
+    for task in [Task::Stepping, Task::Walking] {
+        // setting → iteration → (metric per seed, falls per seed)
+        let mut by: BTreeMap<String, BTreeMap<i64, (Vec<f64>, Vec<f64>)>> = BTreeMap::new();
+        for m in b.metrics_of(MetricsKind::PolicyEval(task)).into_iter().filter(|m| is_tuning(m)) {
+            let Some(v) = m.metrics.get(task.metric()).copied() else { continue };
+            let it = m.metrics.get("iteration").copied().unwrap_or(0.0).round() as i64;
+            let e = by.entry(setting_of(&m.stage)).or_default().entry(it).or_default();
+            e.0.push(v);
+            e.1.push(m.metrics.get("falls").copied().unwrap_or(0.0));
+        }
+        if by.is_empty() {
+            continue;
+        }
+        if !any {
+            b.section("Learner settings (tuning seeds and episodes)");
+            b.para(
+                "Candidate learner settings, each run on learner seeds disjoint from the reported ones and \\
+                 evaluated on the `tuning` episodes (disjoint from the `evaluation` episodes every reported \\
+                 policy faces). Mean over learner seeds [95 % t-interval]; falls are summed over seeds and \\
+                 episodes. The setting is the stage name (see the pipeline file for its parameters).",
+            );
+            any = true;
+        }
+        let its: Vec<i64> = {
+            let mut v: Vec<i64> = by.values().flat_map(|m| m.keys().copied()).collect();
+            v.sort();
+            v.dedup();
+            v
+        };
+        let last = *its.last().expect("some iteration");
+        let mut header = vec![format!("{} setting", task.name()), "seeds".into()];
+        header.extend(its.iter().map(|i| format!("iteration {i}")));
+        header.push(format!("falls (iteration {last})"));
+        let mut t = MdTable::new(&header).labels(1);
+        let lower_better = task == Task::Stepping;
+        let best = by
+            .iter()
+            .filter_map(|(s, m)| m.get(&last).map(|(v, _)| (s.clone(), mean_ci95(v).0)))
+            .filter(|(_, v)| v.is_finite())
+            .min_by(|a, b| if lower_better { a.1.total_cmp(&b.1) } else { b.1.total_cmp(&a.1) })
+            .map(|(s, _)| s);
+        for (s, m) in &by {
+            let seeds = m.values().map(|(v, _)| v.len()).max().unwrap_or(0);
+            let mark = if best.as_deref() == Some(s.as_str()) { " (best)" } else { "" };
+            let mut row = vec![format!("`{s}`{mark}"), count(Some(seeds as f64))];
+            for i in &its {
+                row.push(match m.get(i) {
+                    Some((v, _)) => {
+                        let (mean, lo, hi) = mean_ci95(v);
+                        format!("{} [{}, {}]", fixed(Some(mean), 3), fixed(Some(lo), 3), fixed(Some(hi), 3))
+                    }
+                    None => fixed(None, 3),
+                });
+            }
+            row.push(count(m.get(&last).map(|(_, f)| f.iter().sum())));
+            t.push(row);
+        }
+        b.para(&format!("{}: {}.", task.name(), task.metric_label()));
+        b.table(&t);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_are_named_by_their_family() {
+        assert_eq!(setting_of("walk_g4_a0_eval3@101"), "walk_g4_a0");
+        assert_eq!(setting_of("step_a5_eval1@100"), "step_a5");
+        assert_eq!(setting_of("step_evaluation"), "step_evaluation");
+    }
+}
