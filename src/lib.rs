@@ -2,12 +2,13 @@
 //! learning biped locomotion with Gaussian processes.
 //!
 //! Layers: [`pipeline`] (the engine, generic), [`stages`] (stage kinds),
-//! [`gp`] (Gaussian processes), [`sim`] (simulators), [`rl`] (actor-critic),
+//! [`gp`] (Gaussian processes), [`opt`] (black-box optimisers), [`sim`] (simulators), [`rl`] (actor-critic),
 //! [`data`] (Parquet), [`report`] (tables and plots), [`seed`] (named random
 //! streams).
 
 pub mod data;
 pub mod gp;
+pub mod opt;
 pub mod pipeline;
 pub mod report;
 pub mod rl;
