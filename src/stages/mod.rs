@@ -4,6 +4,7 @@
 //! reads `use super::{Stage, StageCtx, ...}`.
 
 pub mod disturbed;
+pub mod gait_tune;
 pub mod gpc_cv;
 pub mod gpc_train;
 pub mod gpr_cv;
@@ -46,6 +47,7 @@ fn all_kinds() -> Vec<Box<dyn DynStage>> {
         kind::<gpr_cv::GprCv>(),
         kind::<gpr_grid::GprGrid>(),
         // climbing (seed 001)
+        kind::<gait_tune::GaitTune>(),
         kind::<stairs_dataset::StairsDataset>(),
         kind::<supervisor_eval::SupervisorEval>(),
         // stepping and walking (seed 000)

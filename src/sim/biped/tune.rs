@@ -10,7 +10,8 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
 use super::dataset::{
-    descriptor, normal_touchdowns, normalised, run_with, stair_trial, DatasetConfig, Reason, Reference, START_FSM_STATE,
+    descriptor, normal_touchdowns, normalised, run_with, stair_trial, start_episode, DatasetConfig, Reason, Reference,
+    START_FSM_STATE,
 };
 use super::episode::Episode;
 use super::gait::{Gait, GaitSet, StateParams};
@@ -133,6 +134,38 @@ fn search<F: Fn(&Gait) -> f64 + Sync>(
     (best, best_s)
 }
 
+/// The weights of a [`StairObjective`] score (see [`StairObjective::evaluate`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScoreWeights {
+    /// Points for climbing every stair of the set (× the success fraction).
+    pub success: f64,
+    /// Points for surviving the whole flat run (× the fraction survived when it falls).
+    pub flat: f64,
+    /// Points lost per m/s of flat speed outside the speed band.
+    pub speed: f64,
+}
+
+impl Default for ScoreWeights {
+    /// The weights `pipelines/gaits.toml`'s stair tuning used: 100, 30, 20.
+    fn default() -> Self {
+        ScoreWeights { success: 100.0, flat: 30.0, speed: 20.0 }
+    }
+}
+
+/// A candidate's score and what it is made of.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scored {
+    pub score: f64,
+    /// Fraction of the stair trials that succeeded (0 when the flat run failed).
+    pub success_fraction: f64,
+    /// Mean flat speed over the sampled touchdowns (NaN when it fell).
+    pub speed_mps: f64,
+    /// Simulated time of the flat run until its end or a fall.
+    pub flat_survived_s: f64,
+    /// Simulated time of the whole evaluation (flat run + stair trials).
+    pub sim_seconds: f64,
+}
+
 /// A mini stair dataset to tune a gait's robustness on: the same trial and
 /// success rule as `stairs_dataset`, on a few stances, distances and heights.
 #[derive(Debug, Clone)]
@@ -146,17 +179,41 @@ pub struct StairObjective {
     pub own_stances: usize,
     pub distances: Vec<f64>,
     pub heights: Vec<f64>,
-    /// Flat-ground speed band (m/s) over 10–30 s; outside it costs score.
+    /// Flat-ground speed band (m/s) over `warmup_s`..`flat_s`; outside it costs score.
     pub speed_band: (f64, f64),
+    pub weights: ScoreWeights,
+    /// Length of the flat run from the SIMBICON start state (s).
+    pub flat_s: f64,
+    /// Trial settings (horizon, stable threshold, climb margin, warm-up and
+    /// sampling window, physics step), as in `stairs_dataset`.
+    pub cfg: DatasetConfig,
 }
 
 impl StairObjective {
     /// `per_gait` stances from each other gait's normal execution at 10–20 s.
     pub fn new(gaits: GaitSet, g: usize, per_gait: usize, distances: Vec<f64>, heights: Vec<f64>) -> StairObjective {
+        let sources: Vec<usize> = (0..gaits.gaits.len()).filter(|&o| o != g).collect();
+        StairObjective::with_stances(gaits, g, &sources, per_gait, 4, distances, heights, DatasetConfig::default())
+    }
+
+    /// `per_gait` right-touchdown stances, evenly spaced over the sampling
+    /// window of each gait in `sources` (as the input gait file has them; a
+    /// source may be `g` itself, then its starting version), plus
+    /// `own_stances` from each candidate's own window.
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_stances(
+        gaits: GaitSet,
+        g: usize,
+        sources: &[usize],
+        per_gait: usize,
+        own_stances: usize,
+        distances: Vec<f64>,
+        heights: Vec<f64>,
+        cfg: DatasetConfig,
+    ) -> StairObjective {
         let set = Arc::new(gaits.clone());
-        let cfg = DatasetConfig::default();
         let mut fixed_stances = Vec::new();
-        for other in (0..gaits.gaits.len()).filter(|&o| o != g) {
+        for &other in sources {
             let (tds, _) = normal_touchdowns(&set, other, cfg.warmup_s, cfg.warmup_s + cfg.sample_s, cfg.dt_s);
             let right: Vec<_> = tds.iter().filter(|t| t.side == Side::Right).collect();
             for k in 0..per_gait.min(right.len()) {
@@ -164,20 +221,55 @@ impl StairObjective {
                 fixed_stances.push(normalised(&b));
             }
         }
-        StairObjective { gaits, g, fixed_stances, own_stances: 4, distances, heights, speed_band: (1.35, 1.65) }
+        StairObjective {
+            gaits,
+            g,
+            fixed_stances,
+            own_stances,
+            distances,
+            heights,
+            speed_band: (1.35, 1.65),
+            weights: ScoreWeights::default(),
+            flat_s: 30.0,
+            cfg,
+        }
     }
 
-    /// Score: 100 × stair success fraction, plus up to 30 for 30 s of flat
-    /// walking, minus 20 per m/s outside the speed band.
+    /// Score: `weights.success` × stair success fraction, plus
+    /// `weights.flat` for `flat_s` of flat walking, minus `weights.speed`
+    /// per m/s outside the speed band. A candidate that falls on flat ground
+    /// scores `weights.flat` × the fraction of `flat_s` before its fall and
+    /// is not tried on stairs (nor is one that makes fewer than 10
+    /// touchdowns after the warm-up: it scores `weights.flat`).
     pub fn score(&self, cand: &Gait) -> f64 {
+        self.evaluate(cand).score
+    }
+
+    /// [`StairObjective::score`] with its parts.
+    pub fn evaluate(&self, cand: &Gait) -> Scored {
         let mut set = self.gaits.clone();
         set.gaits[self.g] = cand.clone();
         let set = Arc::new(set);
-        let cfg = DatasetConfig::default();
-        let (tds, fall) = normal_touchdowns(&set, self.g, cfg.warmup_s, 30.0, cfg.dt_s);
-        let survived = tds.last().map_or(0.0, |t| t.time_s);
+        let cfg = &self.cfg;
+        let w = self.weights;
+        // The flat run (as `normal_touchdowns`, keeping the time of a fall).
+        let mut ep = start_episode(&set, self.g, cfg.dt_s);
+        let mut tds = Vec::new();
+        let fall = run_with(&mut ep, self.flat_s, |_, td| {
+            if td.time_s >= cfg.warmup_s {
+                tds.push(*td);
+            }
+            None
+        });
         if fall.is_some() || tds.len() < 10 {
-            return survived;
+            let survived = ep.time.min(self.flat_s);
+            return Scored {
+                score: w.flat * survived / self.flat_s,
+                success_fraction: 0.0,
+                speed_mps: f64::NAN,
+                flat_survived_s: survived,
+                sim_seconds: ep.time,
+            };
         }
         let (first, last) = (tds.first().unwrap(), tds.last().unwrap());
         let v = (last.body.hip().0 .0 - first.body.hip().0 .0) / (last.time_s - first.time_s);
@@ -194,14 +286,128 @@ impl StairObjective {
         let trials: Vec<(usize, f64, f64)> = (0..stances.len())
             .flat_map(|s| self.distances.iter().flat_map(move |&d| self.heights.iter().map(move |&h| (s, d, h))))
             .collect();
-        let ok = trials
-            .iter()
-            .filter(|&&(s, d, h)| {
-                stair_trial(&set, &reference, &cfg, &stances[s], d, h, self.g).reason == Reason::Success
-            })
-            .count();
-        100.0 * ok as f64 / trials.len() as f64 + 30.0 - 20.0 * off
+        let mut ok = 0;
+        let mut sim = self.flat_s;
+        for &(s, d, h) in &trials {
+            let r = stair_trial(&set, &reference, cfg, &stances[s], d, h, self.g);
+            sim += r.time_s;
+            ok += (r.reason == Reason::Success) as usize;
+        }
+        let frac = ok as f64 / trials.len().max(1) as f64;
+        Scored {
+            score: w.success * frac + w.flat - w.speed * off,
+            success_fraction: frac,
+            speed_mps: v,
+            flat_survived_s: self.flat_s,
+            sim_seconds: sim,
+        }
     }
+}
+
+/// The names of the 17 numbers of [`to_vec`], in its order: `dt`, then
+/// `state0.<field>` and `state1.<field>` for the 8 fields of [`StateParams`].
+pub const PARAM_NAMES: [&str; 17] = [
+    "dt",
+    "state0.cd",
+    "state0.cv",
+    "state0.torso",
+    "state0.swing_hip",
+    "state0.swing_knee",
+    "state0.swing_ankle",
+    "state0.stance_knee",
+    "state0.stance_ankle",
+    "state1.cd",
+    "state1.cv",
+    "state1.torso",
+    "state1.swing_hip",
+    "state1.swing_knee",
+    "state1.swing_ankle",
+    "state1.stance_knee",
+    "state1.stance_ankle",
+];
+
+/// Index of a parameter name in [`PARAM_NAMES`].
+pub fn param_index(name: &str) -> Option<usize> {
+    PARAM_NAMES.iter().position(|n| *n == name)
+}
+
+/// What kind of number a parameter is (it decides its default range).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamKind {
+    /// `dt` (s).
+    Duration,
+    /// `cd` (rad/m), `cv` (rad s/m).
+    Gain,
+    /// Targets (rad).
+    Angle,
+}
+
+pub fn param_kind(name: &str) -> ParamKind {
+    if name == "dt" {
+        ParamKind::Duration
+    } else if name.ends_with(".cd") || name.ends_with(".cv") {
+        ParamKind::Gain
+    } else {
+        ParamKind::Angle
+    }
+}
+
+/// The parameters a search moves, each with its range; the search works in
+/// unit-box coordinates u ∈ [0, 1] (u = (v − lo) / (hi − lo)).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamSpace {
+    /// Indices into [`PARAM_NAMES`], in the order given.
+    pub index: Vec<usize>,
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+}
+
+impl ParamSpace {
+    pub fn names(&self) -> Vec<&'static str> {
+        self.index.iter().map(|&i| PARAM_NAMES[i]).collect()
+    }
+    /// The start gait's values in unit coordinates (may lie outside [0, 1]).
+    pub fn to_unit(&self, g: &Gait) -> Vec<f64> {
+        let v = to_vec(g);
+        self.index.iter().enumerate().map(|(k, &i)| (v[i] - self.lo[k]) / (self.hi[k] - self.lo[k])).collect()
+    }
+    /// `base` with the moved parameters set from unit coordinates `u`, each
+    /// rounded to 0.001 (the gait file's precision, so the gait written is the
+    /// gait scored).
+    pub fn gait(&self, base: &Gait, u: &[f64]) -> Gait {
+        let mut v = to_vec(base);
+        for (k, &i) in self.index.iter().enumerate() {
+            let x = self.lo[k] + u[k].clamp(0.0, 1.0) * (self.hi[k] - self.lo[k]);
+            v[i] = (x * 1000.0).round() / 1000.0;
+        }
+        Gait { name: base.name.clone(), dt: v[0], state0: sp_from(&v[1..9]), state1: sp_from(&v[9..17]) }
+    }
+}
+
+/// A gait file's text: a comment header, then every gait as `[[gait]]`
+/// tables with each number in Rust's shortest round-trip form (so
+/// [`GaitSet::parse`] reads back exactly these gaits).
+pub fn gait_file_text(header: &str, set: &GaitSet) -> String {
+    let sp = |p: &StateParams| {
+        format!(
+            "{{ cd = {:?}, cv = {:?}, torso = {:?}, swing_hip = {:?}, swing_knee = {:?}, swing_ankle = {:?}, stance_knee = {:?}, stance_ankle = {:?} }}",
+            p.cd, p.cv, p.torso, p.swing_hip, p.swing_knee, p.swing_ankle, p.stance_knee, p.stance_ankle
+        )
+    };
+    let mut s = String::new();
+    for line in header.lines() {
+        s.push_str(&format!("# {line}\n").replace("# \n", "#\n"));
+    }
+    for g in &set.gaits {
+        s.push_str(&format!(
+            "\n[[gait]]\nname = \"{}\"\ndt = {:?}\nstate0 = {}\nstate1 = {}\n",
+            g.name,
+            g.dt,
+            sp(&g.state0),
+            sp(&g.state1)
+        ));
+    }
+    s
 }
 
 /// (1+λ) search on a [`StairObjective`] (the same search as [`tune`]).
@@ -229,6 +435,33 @@ pub fn to_toml(g: &Gait) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gait_file_text_reads_back_exactly() {
+        let mut gs = GaitSet::builtin();
+        gs.gaits[1].state0.cd = 0.1 + 0.2; // not representable in 3 decimals
+        gs.gaits[0].dt = 1.0;
+        let text = gait_file_text("tuned\n\nby a test", &gs);
+        assert!(text.starts_with("# tuned\n#\n# by a test\n"), "{text}");
+        assert_eq!(GaitSet::parse(&text, "t").unwrap(), gs);
+    }
+
+    #[test]
+    fn param_names_follow_the_vector_order() {
+        let g = GaitSet::builtin().gaits[2].clone();
+        let v = to_vec(&g);
+        assert_eq!(v[param_index("dt").unwrap()], g.dt);
+        assert_eq!(v[param_index("state0.swing_knee").unwrap()], g.state0.swing_knee);
+        assert_eq!(v[param_index("state1.stance_ankle").unwrap()], g.state1.stance_ankle);
+        assert_eq!(param_kind("state1.cv"), ParamKind::Gain);
+        assert_eq!(param_kind("state1.torso"), ParamKind::Angle);
+        let space = ParamSpace { index: vec![0, 4], lo: vec![0.2, 0.0], hi: vec![0.4, 2.0] };
+        let u = space.to_unit(&g);
+        assert_eq!(space.gait(&g, &u), g);
+        let moved = space.gait(&g, &[1.0, 0.25]);
+        assert_eq!((moved.dt, moved.state0.swing_hip), (0.4, 0.5));
+        assert_eq!(moved.state0.cd, g.state0.cd);
+    }
 
     #[test]
     fn vector_round_trip() {
