@@ -15,6 +15,7 @@
 //! | `stepping`, `walking` | `k` and `roll_deg` or `speed_m_s` | [`SectionsTable`] |
 //! | `stepping`, `walking` | `mean`, `std` and two grid columns | [`GridTable`] |
 //! | `stepping`, `walking` | `episode`, `return` | [`Curve`] |
+//! | `tuning` | `evaluation`, `score`, `best_so_far`, `success_fraction` | [`TuningHistory`] |
 //!
 //! A classifier's label and method come from the Parquet file's
 //! `gaitlab.params` metadata (the upstream stage's parameters), else from
@@ -28,7 +29,7 @@ use parquet::file::reader::{FileReader, SerializedFileReader};
 
 use super::sections::{
     classifier_of, Courses, Curve, GridTable, Inputs, Predictions, SectionsTable, StageMetrics, StairPoints, Stairs,
-    Task,
+    Task, TuningHistory,
 };
 use super::ReportError;
 use crate::data::{self, Frame};
@@ -234,6 +235,19 @@ pub fn load(wired: &[Wired], params_of: &dyn Fn(&str) -> Option<serde_json::Valu
                 } else {
                     return Err(unknown("a policy_eval `sections` table (k, roll_deg or speed_m_s), a gpr_grid table (mean, std) or an rl_train curve (episode, return)"));
                 }
+            }
+            "tuning" => {
+                let controller = parquet_params(path)
+                    .and_then(|p| p.get("controller").and_then(|c| c.as_str()).map(str::to_string))
+                    .unwrap_or_else(|| w.stage.clone());
+                inp.tuning.push(TuningHistory {
+                    stage: w.stage.clone(),
+                    controller,
+                    evaluation: ints(&df, "evaluation", path)?,
+                    score: data::column_f64(&df, "score", path)?,
+                    best: data::column_f64(&df, "best_so_far", path)?,
+                    success: data::column_f64(&df, "success_fraction", path)?,
+                });
             }
             other => {
                 return Err(ReportError::Input {

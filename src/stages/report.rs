@@ -38,7 +38,7 @@ const fn list(name: &'static str, doc: &'static str) -> InputDecl {
 impl Stage for Report {
     const KIND: &'static str = "report";
     const VERSION: u32 = 2;
-    const DOC: &'static str = "Markdown tables and SVG figures of the wired results (seed 001 Table 1, stair regions, calibration, supervisor, seed 000 Figs. 12–13)";
+    const DOC: &'static str = "Markdown tables and SVG figures of the wired results (seed 001 Table 1, stair regions, calibration, supervisor, gait tuning, seed 000 Figs. 12–13)";
     type Params = ReportParams;
     fn inputs() -> Vec<InputDecl> {
         vec![
@@ -49,6 +49,7 @@ impl Stage for Report {
             list("supervisor", "supervisor_eval `courses` tables (and/or its metrics)"),
             list("stepping", "stepping results: policy_eval `sections`, gpr_grid `grid`, rl_train `curve` tables and their metrics"),
             list("walking", "walking results: policy_eval `sections`, gpr_grid `grid`, rl_train `curve` tables and their metrics"),
+            list("tuning", "gait_tune `history` tables (score per evaluation)"),
         ]
     }
     fn outputs(_: &ReportParams) -> Vec<OutputDecl> {

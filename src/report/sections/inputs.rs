@@ -127,6 +127,18 @@ pub struct Curve {
     pub ret: Vec<f64>,
 }
 
+/// A `gait_tune` score history.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TuningHistory {
+    pub stage: String,
+    /// The tuned controller (the stage's `controller` parameter; else the stage name).
+    pub controller: String,
+    pub evaluation: Vec<i64>,
+    pub score: Vec<f64>,
+    pub best: Vec<f64>,
+    pub success: Vec<f64>,
+}
+
 /// Everything the report reads, already loaded and sorted into kinds.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Inputs {
@@ -139,6 +151,7 @@ pub struct Inputs {
     pub sections: Vec<SectionsTable>,
     pub grids: Vec<GridTable>,
     pub curves: Vec<Curve>,
+    pub tuning: Vec<TuningHistory>,
 }
 
 /// Presentation settings.

@@ -11,7 +11,7 @@
 //! and 0.14 m/s), and every other stage's metrics.
 //!
 //! One file per section (`classifiers`, `stair_dataset`, `calibration`,
-//! `supervisor`, `learning` for stepping and walking, `other_metrics`);
+//! `supervisor`, `tuning`, `learning` for stepping and walking, `other_metrics`);
 //! `inputs` holds the loaded inputs and the built report; this file the
 //! helpers they share and [`build`], which puts them in order.
 
@@ -22,6 +22,7 @@ mod learning;
 mod other_metrics;
 mod stair_dataset;
 mod supervisor;
+mod tuning;
 
 use std::collections::BTreeMap;
 
@@ -114,6 +115,7 @@ enum MetricsKind {
     GpcTrain,
     GpcCv,
     Supervisor,
+    Tuning,
     PolicyEval(Task),
     Other,
 }
@@ -123,6 +125,8 @@ fn metrics_kind(m: &BTreeMap<String, f64>) -> MetricsKind {
         MetricsKind::GpcTrain
     } else if m.contains_key("cv_accuracy_mean") {
         MetricsKind::GpcCv
+    } else if m.contains_key("initial_score") && m.contains_key("final_score") {
+        MetricsKind::Tuning
     } else if m.keys().any(|k| k.starts_with("completion_rate_")) {
         MetricsKind::Supervisor
     } else if m.contains_key(Task::Stepping.metric()) {
@@ -185,6 +189,7 @@ pub fn build(inputs: &Inputs, opts: &Options) -> Result<Report, ReportError> {
     stair_dataset::stair_dataset(&mut b)?;
     calibration::calibration(&mut b)?;
     supervisor::supervisor(&mut b)?;
+    tuning::tuning(&mut b)?;
     for task in [Task::Stepping, Task::Walking] {
         learning::learning(&mut b, task)?;
     }
