@@ -1,0 +1,182 @@
+//! The `gait_tune` stage: a tuned gait beats its starting point on its own
+//! score (re-scored from the written gait file), the outputs do not depend
+//! on the thread count, bad names fail with the stage and parameter named,
+//! and the tuning pipelines are valid.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use gaitlab::data;
+use gaitlab::sim::biped::tune::{ScoreWeights, StairObjective};
+use gaitlab::sim::biped::GaitSet;
+use gaitlab::stages::gait_tune::{GaitTune, GaitTuneParams};
+use gaitlab::stages::params::{Params, RawParams};
+use gaitlab::stages::{Stage, StageCtx};
+
+fn params(text: &str) -> GaitTuneParams {
+    let t: toml::Table = toml::from_str(text).unwrap();
+    let raw: RawParams = t.into_iter().collect();
+    let p = GaitTuneParams::from_raw(&raw).unwrap_or_else(|e| panic!("{}", e.message));
+    GaitTune::check(&p).unwrap_or_else(|e| panic!("{}", e.message));
+    p
+}
+
+/// A context whose `gaits` input is the shipped gait file (copied into `dir`).
+fn ctx(dir: &Path, out: &str, p: &GaitTuneParams) -> StageCtx {
+    let gaits = dir.join("gaits.toml");
+    std::fs::write(&gaits, gaitlab::sim::biped::gait::GAITS_TOML).unwrap();
+    let o = dir.join(out);
+    std::fs::create_dir_all(&o).unwrap();
+    StageCtx {
+        stage: "tune".into(),
+        kind: GaitTune::KIND,
+        version: GaitTune::VERSION,
+        seed: 2008,
+        pipeline: "test".into(),
+        workspace: dir.to_path_buf(),
+        fingerprint: "f".into(),
+        params_json: serde_json::to_value(p).unwrap(),
+        inputs: BTreeMap::from([("gaits".to_string(), vec![gaits])]),
+        input_stages: BTreeMap::from([("gaits".to_string(), vec!["gaits".to_string()])]),
+        outputs: BTreeMap::from([
+            ("gaits".to_string(), o.join("gaits.toml")),
+            ("history".to_string(), o.join("history.parquet")),
+        ]),
+        show_progress: false,
+    }
+}
+
+fn outputs(c: &StageCtx) -> (PathBuf, PathBuf) {
+    (c.outputs["gaits"].clone(), c.outputs["history"].clone())
+}
+
+/// The objective the stage builds from `p` (as its docs say), for re-scoring.
+fn objective(p: &GaitTuneParams, gaits: &GaitSet) -> StairObjective {
+    let g = gaits.index(&p.controller).unwrap();
+    let sources: Vec<usize> = (0..gaits.gaits.len()).filter(|&o| o != g).collect();
+    let cfg = gaitlab::sim::biped::dataset::DatasetConfig {
+        warmup_s: p.warmup_s,
+        sample_s: p.sample_s,
+        ..Default::default()
+    };
+    let mut obj = StairObjective::with_stances(
+        gaits.clone(),
+        g,
+        &sources,
+        p.stances_per_gait,
+        p.own_stances,
+        p.distances_m.clone(),
+        p.heights_m.clone(),
+        cfg,
+    );
+    obj.speed_band = (p.speed_min_mps, p.speed_max_mps);
+    obj.weights = ScoreWeights { success: p.weight_success, flat: p.weight_flat, speed: p.weight_speed };
+    obj.flat_s = p.flat_s;
+    obj
+}
+
+/// The high step on a 20 cm stair at three distances, from one walk stance,
+/// one slow-walk stance and one of its own, with a speed band [1.1, 1.4]
+/// m/s just above its flat speed over 8–14 s (≈ 1.05 m/s): 1 + 4 × 6
+/// evaluations. The written gait, scored
+/// again from the file by an objective built here, must beat the start
+/// strictly and equal the stage's `final_score`.
+#[test]
+fn a_tuned_gait_beats_its_starting_point_on_its_own_score() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = params(
+        "controller = \"high_step\"\nheights_m = [0.2]\ndistances_m = [0.3, 0.8, 1.3]\nstances_per_gait = 1\n\
+         own_stances = 1\nwarmup_s = 8.0\nsample_s = 6.0\nflat_s = 14.0\nspeed_min_mps = 1.1\nspeed_max_mps = 1.4\n\
+         generations = 4\npopulation = 6",
+    );
+    let c = ctx(dir.path(), "out", &p);
+    let m = GaitTune::run(&p, &c).unwrap();
+    let (gaits_out, history) = outputs(&c);
+    let start = GaitSet::builtin();
+    let tuned = GaitSet::load(&gaits_out).unwrap();
+    // only the tuned controller changed
+    assert_eq!(tuned.gaits.len(), 3);
+    assert_eq!(tuned.gaits[0], start.gaits[0]);
+    assert_eq!(tuned.gaits[1], start.gaits[1]);
+    assert_ne!(tuned.gaits[2], start.gaits[2]);
+    let obj = objective(&p, &start);
+    let before = obj.score(&start.gaits[2]);
+    let after = obj.score(&tuned.gaits[2]);
+    assert!(after > before, "tuned {after} does not beat the start {before}");
+    assert_eq!(before, m["initial_score"]);
+    assert_eq!(after, m["final_score"]);
+    assert_eq!(m["evaluations"], 25.0);
+    // the history: one row per evaluation, best-so-far its running maximum, ending at the final score
+    let df = data::read_table(&history).unwrap();
+    let score = data::column_f64(&df, "score", &history).unwrap();
+    let best = data::column_f64(&df, "best_so_far", &history).unwrap();
+    assert_eq!(score.len(), 25);
+    let mut run = f64::NEG_INFINITY;
+    for (s, b) in score.iter().zip(&best) {
+        run = run.max(*s);
+        assert_eq!(*b, run);
+    }
+    assert_eq!(*best.last().unwrap(), after);
+    assert_eq!(data::column_f64(&df, "p_state0_swing_hip", &history).unwrap()[0], start.gaits[2].state0.swing_hip);
+}
+
+/// The same tuning with 1 and 2 threads writes the same bytes.
+#[test]
+fn gait_tune_outputs_do_not_depend_on_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = params(
+        "controller = \"walk\"\nparameters = [\"dt\", \"state0.swing_hip\", \"state1.cd\"]\nheights_m = [0.09]\n\
+         distances_m = [0.5]\nstances_per_gait = 1\nown_stances = 1\nwarmup_s = 8.0\nsample_s = 6.0\nflat_s = 14.0\n\
+         generations = 2\npopulation = 4",
+    );
+    let run = |threads: usize, out: &str| {
+        let c = ctx(dir.path(), out, &p);
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let m = pool.install(|| GaitTune::run(&p, &c)).unwrap();
+        let (g, h) = outputs(&c);
+        (std::fs::read(g).unwrap(), std::fs::read(h).unwrap(), m["final_score"])
+    };
+    let one = run(1, "one");
+    let two = run(2, "two");
+    assert_eq!(one.0, two.0, "gait files differ");
+    assert_eq!(one.1, two.1, "histories differ");
+    assert_eq!(one.2, two.2);
+}
+
+#[test]
+fn an_unknown_controller_names_the_stage_the_parameter_and_the_known_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = params("controller = \"run\"");
+    let e = GaitTune::run(&p, &ctx(dir.path(), "out", &p)).unwrap_err().to_string();
+    assert!(
+        e.contains("stage `tune`")
+            && e.contains("`controller`")
+            && e.contains("`run`")
+            && e.contains("walk, slow_walk, high_step"),
+        "{e}"
+    );
+    let p = params("controller = \"walk\"\nstance_gaits = [\"hop\"]");
+    let e = GaitTune::run(&p, &ctx(dir.path(), "out", &p)).unwrap_err().to_string();
+    assert!(e.contains("`stance_gaits`") && e.contains("`hop`"), "{e}");
+}
+
+/// `pipelines/tune.toml` and `tune_smoke.toml` validate and plan source →
+/// three gait_tune stages → report.
+#[test]
+fn the_tuning_pipelines_are_valid() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for name in ["tune", "tune_smoke"] {
+        let file = std::fs::read_to_string(root.join(format!("pipelines/{name}.toml"))).unwrap();
+        let ws = common::Ws::new(&file);
+        std::fs::write(ws.path("pipelines/gaits.toml"), gaitlab::sim::biped::gait::GAITS_TOML).unwrap();
+        let out = ws.run(&["run", "all", "-p", "pipelines/p.toml", "--dry-run"]);
+        let err = common::stderr(&out);
+        assert!(out.status.success(), "{name}: {err}");
+        let text = String::from_utf8_lossy(&out.stdout).to_string() + &err;
+        for stage in ["tune_high_step", "tune_walk", "tune_slow_walk", "report"] {
+            assert!(text.contains(stage), "{name}: {stage} not planned:\n{text}");
+        }
+    }
+}
