@@ -6,6 +6,7 @@
 pub mod concat;
 pub mod course_states;
 pub mod disturbed;
+pub mod gait_tune;
 pub mod gpc_cv;
 pub mod gpc_eval;
 pub mod gpc_train;
@@ -51,6 +52,7 @@ fn all_kinds() -> Vec<Box<dyn DynStage>> {
         kind::<gpr_cv::GprCv>(),
         kind::<gpr_grid::GprGrid>(),
         // climbing (seed 001)
+        kind::<gait_tune::GaitTune>(),
         kind::<stairs_dataset::StairsDataset>(),
         kind::<supervisor_eval::SupervisorEval>(),
         kind::<course_states::CourseStates>(),
