@@ -9,10 +9,14 @@
 //! Settings: the defaults are the spec's, with the walking changes in
 //! [`AcParams::for_task`]. Seeds: the paper pipeline reports learner seeds
 //! 0–9 on the `evaluation` episodes; settings may be compared only on other
-//! learner seeds (100 and up) and the `tuning` episodes. Not yet done:
-//! `average_last` and the walking grid were chosen in an earlier round by
-//! comparing learner seeds 0–3 undisturbed, and have not been re-chosen on
-//! tuning seeds since; nothing in this round was tuned on reported seeds.
+//! learner seeds (100 and up) and the `tuning` episodes. `average_last` and
+//! the walking grid were re-chosen that way in `pipelines/tune_learning.toml`
+//! (learner seeds 100–104, disturbed, tuning episodes, iteration 3): stepping
+//! keeps its defaults (average_last 0.5: 0.240° against 0.254° with 0);
+//! walking uses grid 5 and average_last 0.5 in the paper pipeline (0.165 m/s
+//! and 1 fall in 25 episodes, against 0.132 m/s and 11 falls with the
+//! defaults grid 4, average_last 0), set as parameters there; the defaults
+//! here are unchanged, since the model-free learner shares them.
 
 use anyhow::Context;
 
