@@ -43,9 +43,9 @@ pub(super) fn learner_settings(b: &mut Builder) {
         if !any {
             b.section("Learner settings (tuning seeds and episodes)");
             b.para(
-                "Candidate learner settings, each run on learner seeds disjoint from the reported ones and \\
-                 evaluated on the `tuning` episodes (disjoint from the `evaluation` episodes every reported \\
-                 policy faces). Mean over learner seeds [95 % t-interval]; falls are summed over seeds and \\
+                "Candidate learner settings, each run on learner seeds disjoint from the reported ones and \
+                 evaluated on the `tuning` episodes (disjoint from the `evaluation` episodes every reported \
+                 policy faces). Mean over learner seeds [95 % t-interval]; falls are summed over seeds and \
                  episodes. The setting is the stage name (see the pipeline file for its parameters).",
             );
             any = true;
@@ -91,7 +91,37 @@ pub(super) fn learner_settings(b: &mut Builder) {
 
 #[cfg(test)]
 mod tests {
+    use super::super::tests::{lines_of, sm};
+    use super::super::{build, Inputs, Options};
     use super::*;
+
+    fn tuning_eval(stage: &str, it: f64, err: f64, set: &str) -> StageMetrics {
+        let mut m = sm(stage, &[("mean_abs_roll_error_deg", err), ("iteration", it), ("falls", 0.0)]);
+        m.params = Some(serde_json::json!({"policy_kind": "gp_model", "episode_set": set, "iteration": it}));
+        m
+    }
+
+    #[test]
+    fn settings_table_groups_seeds_and_marks_the_best_at_the_last_iteration() {
+        let inputs = Inputs {
+            metrics: vec![
+                tuning_eval("step_a0_eval1@100", 1.0, 0.4, "tuning"),
+                tuning_eval("step_a0_eval1@101", 1.0, 0.6, "tuning"),
+                tuning_eval("step_a0_eval2@100", 2.0, 0.3, "tuning"),
+                tuning_eval("step_a0_eval2@101", 2.0, 0.3, "tuning"),
+                tuning_eval("step_a5_eval2@100", 2.0, 0.2, "tuning"),
+                tuning_eval("step_a5_eval2@101", 2.0, 0.2, "tuning"),
+                // a reported evaluation stays out of this table
+                tuning_eval("step_eval2@0", 2.0, 0.01, "evaluation"),
+            ],
+            ..Default::default()
+        };
+        let r = build(&inputs, &Options::default()).unwrap();
+        let l = lines_of(&r.markdown);
+        assert!(l.contains(&"| `step_a0` | 2 | 0.500 [-0.771, 1.771] | 0.300 [0.300, 0.300] | 0 |"), "{}", r.markdown);
+        assert!(l.contains(&"| `step_a5` (best) | 2 | — | 0.200 [0.200, 0.200] | 0 |"), "{}", r.markdown);
+        assert!(!r.markdown.contains("`step_eval`"));
+    }
 
     #[test]
     fn settings_are_named_by_their_family() {
