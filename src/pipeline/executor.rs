@@ -297,8 +297,18 @@ impl Executor for Local {
         for l in batch {
             let done = done.clone();
             scope.spawn(move || {
-                let results =
-                    l.units.iter().map(|(k, u)| (*k, work::perform(p, l.inst, u, self.show_progress))).collect();
+                let work =
+                    || l.units.iter().map(|(k, u)| (*k, work::perform(p, l.inst, u, self.show_progress))).collect();
+                // Concurrent stages each get their own rayon pool (of the global size; the OS
+                // shares the cores). In one shared pool a stage's fine-grained parallel work
+                // (the joins inside a GP factorisation) waits while its threads run another
+                // stage's long tasks: an EP fit took 409 s beside `supervisor_eval`, 4.9 s alone.
+                let results = match (self.jobs > 1)
+                    .then(|| rayon::ThreadPoolBuilder::new().num_threads(rayon::current_num_threads()).build())
+                {
+                    Some(Ok(pool)) => pool.install(work),
+                    _ => work(),
+                };
                 let _ = done.send(Finished { idx: l.idx, results });
             });
         }
