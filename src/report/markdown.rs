@@ -117,6 +117,17 @@ pub fn pm(mean: Option<f64>, std: Option<f64>, d: usize) -> String {
     }
 }
 
+/// `value [lo, hi]` with `d` decimals (an estimate and its interval); the
+/// value alone when either end is missing or not finite.
+pub fn with_interval(value: f64, lo: Option<f64>, hi: Option<f64>, d: usize) -> String {
+    match (lo, hi) {
+        (Some(lo), Some(hi)) if lo.is_finite() && hi.is_finite() => {
+            format!("{} [{}, {}]", fixed(Some(value), d), fixed(Some(lo), d), fixed(Some(hi), d))
+        }
+        _ => fixed(Some(value), d),
+    }
+}
+
 /// A percentage of a fraction, one decimal: 0.1234 → `12.3 %`.
 pub fn percent(x: Option<f64>) -> String {
     match x {

@@ -8,7 +8,7 @@
 
 use anyhow::bail;
 
-use super::gpc_train::{feature_rows, labels_any, scores};
+use super::gpc_train::{feature_rows, insert_test_scores, labels_any};
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
 use crate::gp::{GpcModel, Method};
@@ -60,13 +60,9 @@ impl Stage for GpcEval {
             bail!("{}: no rows to score", path.display());
         }
         let prob = model.predict_proba(&x);
-        let s = scores(&prob, &y);
         let pos = y.iter().filter(|v| **v > 0.0).count();
         let mut m = Metrics::new();
-        m.insert("test_rows".into(), x.len() as f64);
-        m.insert("test_accuracy".into(), s.accuracy);
-        m.insert("test_info_bits".into(), s.info_bits);
-        m.insert("test_brier".into(), s.brier);
+        insert_test_scores(&mut m, &prob, &y);
         m.insert("test_majority".into(), pos.max(x.len() - pos) as f64 / x.len() as f64);
         m.insert("test_positive_rate".into(), pos as f64 / x.len() as f64);
         let t = Table::new().i64("row", "", (0..x.len() as i64).collect()).f64("label", "", y).f64(

@@ -152,11 +152,7 @@ impl Stage for GpcTrain {
         if let Some((tx, ty)) = &test {
             let lat = model.predict_latent(tx);
             let prob: Vec<f64> = lat.iter().map(|(m, v)| model.likelihood.predictive_probability(*m, *v)).collect();
-            let s = scores(&prob, ty);
-            m.insert("test_rows".into(), tx.len() as f64);
-            m.insert("test_accuracy".into(), s.accuracy);
-            m.insert("test_info_bits".into(), s.info_bits);
-            m.insert("test_brier".into(), s.brier);
+            insert_test_scores(&mut m, &prob, ty);
             for (i, ((lm, lv), pr)) in lat.iter().zip(&prob).enumerate() {
                 p_row.push(i as i64);
                 p_split.push("test".to_string());
@@ -310,6 +306,16 @@ pub(crate) struct Scores {
     /// Mean log₂ p(y_i) + 1 (GPML's "information in bits").
     pub info_bits: f64,
     pub brier: f64,
+}
+
+/// `test_rows`, `test_accuracy`, `test_info_bits`, `test_brier` of predictions on a test table
+/// (`gpc_train`'s test input, `gpc_eval`'s table).
+pub(crate) fn insert_test_scores(m: &mut Metrics, prob: &[f64], y: &[f64]) {
+    let s = scores(prob, y);
+    m.insert("test_rows".into(), y.len() as f64);
+    m.insert("test_accuracy".into(), s.accuracy);
+    m.insert("test_info_bits".into(), s.info_bits);
+    m.insert("test_brier".into(), s.brier);
 }
 
 pub(crate) fn scores(prob: &[f64], y: &[f64]) -> Scores {

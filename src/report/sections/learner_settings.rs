@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 
-use super::super::markdown::{count, fixed, MdTable};
+use super::super::markdown::{count, fixed, with_interval, MdTable};
 use super::super::stats::mean_ci95;
 use super::{Builder, MetricsKind, StageMetrics, Task};
 
@@ -76,7 +76,7 @@ pub(super) fn learner_settings(b: &mut Builder) {
                 row.push(match m.get(i) {
                     Some((v, _)) => {
                         let (mean, lo, hi) = mean_ci95(v);
-                        format!("{} [{}, {}]", fixed(Some(mean), 3), fixed(Some(lo), 3), fixed(Some(hi), 3))
+                        with_interval(mean, Some(lo), Some(hi), 3)
                     }
                     None => fixed(None, 3),
                 });

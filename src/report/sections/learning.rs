@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use super::super::contour::level_segments;
-use super::super::markdown::{count, fixed, MdTable};
+use super::super::markdown::{count, fixed, with_interval, MdTable};
 use super::super::plot::{self, Heatmap, Mark, Series, XyPlot};
 use super::super::stats;
 use super::super::ReportError;
@@ -142,9 +142,7 @@ fn groups(evals: &[Eval], disturbed: bool) -> BTreeMap<Key, Group> {
 
 fn interval(g: Option<&Group>, d: usize) -> String {
     match g {
-        Some(g) if g.ci95.is_finite() => {
-            format!("{} [{}, {}]", fixed(Some(g.mean), d), fixed(Some(g.lo()), d), fixed(Some(g.hi()), d))
-        }
+        Some(g) if g.ci95.is_finite() => with_interval(g.mean, Some(g.lo()), Some(g.hi()), d),
         Some(g) => fixed(Some(g.mean), d),
         None => "—".into(),
     }

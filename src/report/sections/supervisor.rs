@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use super::super::markdown::{count, fixed, MdTable};
+use super::super::markdown::{count, fixed, with_interval, MdTable};
 use super::super::plot::{self, BarChart};
 use super::super::stats::{mean_ci95, wilson, Z95};
 use super::super::ReportError;
@@ -63,10 +63,7 @@ fn policy_rank(p: &str) -> (usize, String) {
 /// `0.500 [0.300, 0.700]`; the value alone when the interval is missing.
 fn with_ci(e: Option<Est>, d: usize) -> String {
     match e {
-        Some((v, Some(lo), Some(hi))) if lo.is_finite() && hi.is_finite() => {
-            format!("{} [{}, {}]", fixed(Some(v), d), fixed(Some(lo), d), fixed(Some(hi), d))
-        }
-        Some((v, _, _)) => fixed(Some(v), d),
+        Some((v, lo, hi)) => with_interval(v, lo, hi, d),
         None => fixed(None, d),
     }
 }

@@ -194,6 +194,14 @@ pub fn course_state(td: &Touchdown, terrain: &Terrain, dc: &DatasetConfig, cc: &
     Some(extended_state(&td.body, td.ground_y, delta, h))
 }
 
+/// The dataset's trial from a clone of `ep` switched to controller `g`
+/// (the oracle's look-ahead and a course state's label).
+fn trial_from(ep: &Episode, g: usize, edge: Option<f64>, reference: &Reference, dc: &DatasetConfig) -> TrialResult {
+    let mut ahead = ep.clone();
+    ahead.switch_gait(g);
+    trial(&mut ahead, edge, reference, dc)
+}
+
 fn decide(
     ep: &Episode,
     td: &Touchdown,
@@ -213,9 +221,7 @@ fn decide(
             let edge = ep.terrain.next_stair(toe).map(|i| ep.terrain.stairs[i].x);
             let mut best = (0usize, f64::NEG_INFINITY);
             for g in 0..ep.gaits.gaits.len() {
-                let mut ahead = ep.clone();
-                ahead.switch_gait(g);
-                let r = trial(&mut ahead, edge, reference, dc);
+                let r = trial_from(ep, g, edge, reference, dc);
                 if r.reason == Reason::Success {
                     return g;
                 }
@@ -281,13 +287,7 @@ pub fn course_queries(
         n += 1;
         let Some(x) = course_state(td, &ep.terrain, dc, cc) else { return };
         let edge = queried_stair(td, &ep.terrain, dc).map(|s| s.x);
-        let outcomes = (0..ep.gaits.gaits.len())
-            .map(|g| {
-                let mut ahead = ep.clone();
-                ahead.switch_gait(g);
-                trial(&mut ahead, edge, reference, dc)
-            })
-            .collect();
+        let outcomes = (0..ep.gaits.gaits.len()).map(|g| trial_from(ep, g, edge, reference, dc)).collect();
         out.push(QueryState { touchdown: k, time_s: td.time_s, x, chosen, outcomes });
     });
     (res, out)
