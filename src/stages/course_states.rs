@@ -23,7 +23,15 @@
 //! `accuracy_<controller>` (the driving classifier's, threshold 0.5: every
 //! row is new to it), `chosen_success_rate` (rows where the chosen
 //! controller succeeds) and `oracle_success_rate` (rows where some
-//! controller succeeds).
+//! controller succeeds). Off-policy, on these same rows, with the driving
+//! classifiers' probabilities: `rule_success_rate_<rule>` for each
+//! [`ChoiceRule`] (rows where that rule's choice succeeds), to choose the
+//! supervisor's rule on training courses. Per stair-height band (`bands`
+//! equal bands over [height_min_m, height_max_m], band k =
+//! `band<k>_height_min_m` … `band<k>_height_max_m`): `band<k>_rows`,
+//! `band<k>_success_rate_<controller>`, `band<k>_any_success_rate` (some
+//! controller succeeds: what perfect choices would give there) and
+//! `band<k>_rule_success_rate_<rule>`.
 
 use std::sync::Arc;
 
@@ -38,7 +46,7 @@ use crate::data::{self, Table};
 use crate::gp::Method;
 use crate::seed::derive_seed;
 use crate::sim::biped::dataset::{Reason, Reference, FEATURE_NAMES};
-use crate::sim::biped::supervisor::{course_queries, random_course, Policy, QueryState};
+use crate::sim::biped::supervisor::{choose, course_queries, random_course, ChoiceRule, Policy, QueryState};
 use crate::sim::biped::GaitSet;
 
 crate::stage_params! {
@@ -46,6 +54,8 @@ crate::stage_params! {
         ..supervisor: SupervisorParams;
         /// The classifiers of this method drive the supervisor (the rest are as in supervisor_eval; `courses` = training courses).
         method: Method = Method::Ep, unit "";
+        /// Stair-height bands of the per-height metrics.
+        bands: usize = 6, unit "bands";
     }
 }
 
@@ -53,7 +63,7 @@ pub struct CourseStates;
 
 impl Stage for CourseStates {
     const KIND: &'static str = "course_states";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str =
         "the states the supervisor queries on random training courses (their own seeds), each labelled for every \
          controller by simulating the dataset's trial from a clone of that state (dataset aggregation)";
@@ -68,6 +78,9 @@ impl Stage for CourseStates {
         vec![OutputDecl::dataset("data", "data.parquet", "one row per queried touchdown, labelled per controller")]
     }
     fn check(p: &CourseStatesParams) -> Result<(), ParamError> {
+        if p.bands == 0 {
+            return Err(ParamError { key: Some("bands".into()), message: "expected at least 1 band, got 0".into() });
+        }
         SupervisorEval::check(&p.supervisor)
     }
     fn run(p: &CourseStatesParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
@@ -140,6 +153,31 @@ impl Stage for CourseStates {
             "oracle_success_rate".into(),
             rows.iter().filter(|(_, q)| (0..ng).any(|g| ok(q, g))).count() as f64 / nr,
         );
+        let rule_choices: Vec<(ChoiceRule, Vec<usize>)> =
+            ChoiceRule::ALL.iter().map(|&r| (r, probs.iter().map(|p| choose(p, r, cc.threshold)).collect())).collect();
+        for (r, chosen) in &rule_choices {
+            let hits = rows.iter().zip(chosen).filter(|((_, q), &g)| ok(q, g)).count();
+            m.insert(format!("rule_success_rate_{}", r.as_str()), hits as f64 / nr);
+        }
+        // Per height band: what each controller, perfect choices and each rule achieve there.
+        let h_col = FEATURE_NAMES.iter().position(|n| *n == "stair_height_m").expect("stair_height_m is a feature");
+        let width = (cc.height_max_m - cc.height_min_m) / p.bands as f64;
+        let band_of = |h: f64| (((h - cc.height_min_m) / width).floor().max(0.0) as usize).min(p.bands - 1);
+        for k in 0..p.bands {
+            let in_band: Vec<usize> = (0..rows.len()).filter(|&i| band_of(rows[i].1.x[h_col]) == k).collect();
+            let nb = in_band.len().max(1) as f64;
+            let rate = |f: &dyn Fn(usize) -> bool| in_band.iter().filter(|&&i| f(i)).count() as f64 / nb;
+            m.insert(format!("band{k}_height_min_m"), cc.height_min_m + k as f64 * width);
+            m.insert(format!("band{k}_height_max_m"), cc.height_min_m + (k + 1) as f64 * width);
+            m.insert(format!("band{k}_rows"), in_band.len() as f64);
+            for g in 0..ng {
+                m.insert(format!("band{k}_success_rate_{}", gaits.gaits[g].name), rate(&|i| ok(rows[i].1, g)));
+            }
+            m.insert(format!("band{k}_any_success_rate"), rate(&|i| (0..ng).any(|g| ok(rows[i].1, g))));
+            for (r, chosen) in &rule_choices {
+                m.insert(format!("band{k}_rule_success_rate_{}", r.as_str()), rate(&|i| ok(rows[i].1, chosen[i])));
+            }
+        }
         data::write_parquet(ctx.output("data")?, &t, &ctx.file_meta()).context("writing the course states")?;
         Ok(m)
     }

@@ -47,7 +47,9 @@ use crate::data::{self, Table};
 use crate::report::stats::{mcnemar_exact, mean_ci95, wilson, Z95};
 use crate::seed::derive_seed;
 use crate::sim::biped::dataset::{self as ds, DatasetConfig, Reference, Stance};
-use crate::sim::biped::supervisor::{random_course, run_course, Bound, Classifier, CourseConfig, CourseResult, Policy};
+use crate::sim::biped::supervisor::{
+    random_course, run_course, Bound, ChoiceRule, Classifier, CourseConfig, CourseResult, Policy,
+};
 use crate::sim::biped::{GaitSet, Side};
 
 crate::stage_params! {
@@ -82,6 +84,8 @@ crate::stage_params! {
         stable_threshold: f64 = 3.0, unit "mixed";
         /// A classifier predicts success when its probability exceeds this (the seed's rule: 0.5).
         threshold: f64 = 0.5, unit "probability";
+        /// How the probabilities make a choice: `priority` (the seed's: the first controller in the gait file's order with p > threshold, else the most probable) or `most_probable`.
+        rule: ChoiceRule = ChoiceRule::Priority, unit "";
         /// Nearest stair distance of the classifiers' training grid (stairs_dataset); closer stairs are not queried.
         distance_min_m: f64 = 0.10, unit "m";
         /// Farthest stair distance of that grid; farther stairs are queried at this distance.
@@ -261,6 +265,7 @@ impl SupervisorParams {
             horizon_s: self.horizon_s,
             finish_margin_m: self.finish_margin_m,
             threshold: self.threshold,
+            rule: self.rule,
             ..CourseConfig::default()
         };
         (dc, cc)
@@ -283,8 +288,9 @@ impl Stage for SupervisorEval {
     const DOC: &'static str =
         "random stair courses under each controller of the gait file, a supervisor per classifier method and an \
          oracle (seed §2.2). Supervisor rule, at touchdowns like the dataset's stances (stair ahead within the \
-         training grid, not mid-climb; elsewhere it keeps the current controller): the first controller in the gait \
-         file's order with p > threshold, else the most probable. Oracle: a greedy one-stair look-ahead (each \
+         training grid, not mid-climb; elsewhere it keeps the current controller): param `rule`, `priority` (the \
+         seed's: the first controller in the gait file's order with p > threshold, else the most probable) or \
+         `most_probable`. Oracle: a greedy one-stair look-ahead (each \
          controller in order simulated through the next stair with the dataset's trial; the first that succeeds, \
          else the one that stays up longest), not an upper bound. Reports completion (8 stairs and the first 1, 2, \
          4 stairs), per-stair success and mean stairs with 95 % intervals, and paired EP/Laplace tests";

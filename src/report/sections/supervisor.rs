@@ -9,7 +9,7 @@ use super::super::markdown::{count, fixed, with_interval, MdTable};
 use super::super::plot::{self, BarChart};
 use super::super::stats::{mean_ci95, wilson, Z95};
 use super::super::ReportError;
-use super::{display, method_display, Builder, MetricsKind};
+use super::{controller_rank, display, method_display, Builder, MetricsKind};
 
 /// A value with its 95 % interval (the interval may be missing).
 type Est = (f64, Option<f64>, Option<f64>);
@@ -145,16 +145,27 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
         return Ok(());
     }
     b.section("Supervisor");
-    b.para(
+    let rules: Vec<String> = b
+        .metrics_of(MetricsKind::Supervisor)
+        .iter()
+        .map(|m| {
+            let rule = m.params.as_ref().and_then(|p| p.get("rule")).and_then(|r| r.as_str()).unwrap_or("priority");
+            format!("`{}`: `{rule}`", m.stage)
+        })
+        .collect();
+    b.para(&format!(
         "Each policy on the same random stair courses: a single controller throughout; the supervisor, which at \
          every touchdown like the dataset's stances (the next stair within the classifiers' training grid, not \
-         mid-climb; elsewhere it keeps its controller) takes the first controller in priority order whose \
-         classifier (EP or Laplace) predicts success with p > 0.5, else the most probable one; and the oracle. \
+         mid-climb; elsewhere it keeps its controller) asks each controller's classifier (EP or Laplace) for its \
+         probability of success and chooses by the stage's `rule`: `priority` (the seed's) takes the first \
+         controller in priority order with p > 0.5, else the most probable one; `most_probable` takes the most \
+         probable one (rules here: {}); and the oracle. \
          The oracle is a greedy one-stair look-ahead, not an upper bound: at every touchdown it simulates each \
          controller in priority order through the next stair with the dataset's trial (5 s, success = the stair \
          climbed, then a touchdown close to that controller's stable gait) and stops at the first that succeeds \
          (else it takes the one that stays up longest); it does not look past the next stair.",
-    );
+        rules.join(", ")
+    ));
     b.para(
         "Intervals are 95 %: Wilson score intervals for the rates, mean ± t(0.975, n−1)·s/√n for mean stairs (clipped to the possible range). \
          Per-stair success is stairs climbed over stairs attempted, pooled over courses (a course that ends \
@@ -207,6 +218,7 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     for line in &paired {
         b.para(line);
     }
+    limits(b);
     let cats: Vec<String> = rows.iter().map(|r| policy_display(&r.policy)).collect();
     let value = |e: Option<Est>| e.map_or(f64::NAN, |e| e.0);
     let completion = BarChart {
@@ -227,6 +239,57 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     b.figure("supervisor_stairs.svg", "stairs climbed per policy", plot::bar_svg(&stairs)?);
     Ok(())
 }
+/// What limits the supervisor, per stair height, from the `course_states`
+/// metrics: each controller's success on the states the supervisor queried
+/// on training courses, some controller's (perfect choices), and each
+/// choice rule's, off-policy on the same states.
+fn limits(b: &mut Builder) {
+    let course_states: Vec<_> = b
+        .inputs
+        .metrics
+        .iter()
+        .filter(|m| m.metrics.contains_key("chosen_success_rate") && m.metrics.contains_key("band0_rows"))
+        .collect();
+    for cs in course_states {
+        let m = &cs.metrics;
+        let mut controllers: Vec<&str> = m.keys().filter_map(|k| k.strip_prefix("band0_success_rate_")).collect();
+        controllers.sort_by_key(|c| controller_rank(c));
+        let rules: Vec<&str> = m.keys().filter_map(|k| k.strip_prefix("band0_rule_success_rate_")).collect();
+        b.para(&format!(
+            "What limits the supervisor, per stair height (stage `{}`): the states at which the supervisor queried \
+             its classifiers on training courses (not the evaluation courses), each labelled for every controller \
+             by simulating the dataset's trial from it. *Some controller* is the share of states from which at \
+             least one controller succeeds: the most that perfect choices at these states give. The rule columns \
+             apply each choice rule to the driving classifiers' probabilities at the same states (off-policy: \
+             the rules would visit other states on a real course); the supervisor's rule is chosen by the *all \
+             heights* row, on training courses.",
+            cs.stage
+        ));
+        let mut header = vec!["stair height (m)".to_string(), "states".to_string()];
+        header.extend(controllers.iter().map(|c| display(c)));
+        header.push("some controller".into());
+        header.extend(rules.iter().map(|r| format!("rule `{r}`")));
+        let mut t = MdTable::new(&header);
+        let mut k = 0;
+        while let Some(&n) = m.get(&format!("band{k}_rows")) {
+            let g = |name: &str| m.get(&format!("band{k}_{name}")).copied();
+            let mut row =
+                vec![format!("{}–{}", fixed(g("height_min_m"), 3), fixed(g("height_max_m"), 3)), count(Some(n))];
+            row.extend(controllers.iter().map(|c| fixed(g(&format!("success_rate_{c}")), 3)));
+            row.push(fixed(g("any_success_rate"), 3));
+            row.extend(rules.iter().map(|r| fixed(g(&format!("rule_success_rate_{r}")), 3)));
+            t.push(row);
+            k += 1;
+        }
+        let mut row = vec!["all heights".to_string(), count(m.get("rows").copied())];
+        row.extend(controllers.iter().map(|c| fixed(m.get(&format!("success_rate_{c}")).copied(), 3)));
+        row.push(fixed(m.get("oracle_success_rate").copied(), 3));
+        row.extend(rules.iter().map(|r| fixed(m.get(&format!("rule_success_rate_{r}")).copied(), 3)));
+        t.push(row);
+        b.table(&t);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::tests::*;
@@ -264,6 +327,41 @@ mod tests {
         assert!(l.contains(&"| supervisor (EP) | 0.950 | — |"), "{l:?}");
         assert!(r.markdown.contains("greedy one-stair look-ahead, not an upper bound"));
         assert_eq!(r.figures.keys().collect::<Vec<_>>(), ["supervisor_completion.svg", "supervisor_stairs.svg"]);
+    }
+
+    #[test]
+    fn the_limits_table_reads_the_course_state_bands() {
+        let kv = [
+            ("completion_rate_ep", 0.1),
+            ("chosen_success_rate", 0.7),
+            ("oracle_success_rate", 0.9),
+            ("rows", 30.0),
+            ("success_rate_walk", 0.4),
+            ("success_rate_high_step", 0.8),
+            ("rule_success_rate_priority", 0.6),
+            ("band0_rows", 20.0),
+            ("band0_height_min_m", 0.03),
+            ("band0_height_max_m", 0.165),
+            ("band0_success_rate_walk", 0.55),
+            ("band0_success_rate_high_step", 0.9),
+            ("band0_any_success_rate", 0.95),
+            ("band0_rule_success_rate_priority", 0.7),
+            ("band1_rows", 10.0),
+            ("band1_height_min_m", 0.165),
+            ("band1_height_max_m", 0.3),
+            ("band1_success_rate_walk", 0.1),
+            ("band1_success_rate_high_step", 0.6),
+            ("band1_any_success_rate", 0.8),
+            ("band1_rule_success_rate_priority", 0.4),
+        ];
+        let r = build(&Inputs { metrics: vec![sm("course_states", &kv)], ..Default::default() }, &Options::default())
+            .unwrap();
+        let l = lines_of(&r.markdown);
+        let i = l.iter().position(|x| x.starts_with("| stair height (m) |")).expect("limits table");
+        assert_eq!(l[i], "| stair height (m) | states | walk | high step | some controller | rule `priority` |");
+        assert_eq!(l[i + 2], "| 0.030–0.165 | 20 | 0.550 | 0.900 | 0.950 | 0.700 |");
+        assert_eq!(l[i + 3], "| 0.165–0.300 | 10 | 0.100 | 0.600 | 0.800 | 0.400 |");
+        assert_eq!(l[i + 4], "| all heights | 30 | 0.400 | 0.800 | 0.900 | 0.600 |");
     }
 
     #[test]

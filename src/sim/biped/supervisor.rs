@@ -5,10 +5,12 @@
 //! Policies:
 //! - `Single(g)`: controller g throughout.
 //! - `Classifiers`: one classifier per controller; at a queried touchdown the
-//!   choice is the first controller in priority order whose classifier gives
-//!   p > `threshold` (the seed's rule, 0.5; with the seed's three controllers:
-//!   walk > slow walk > high step), else the controller with the highest p
-//!   (ties to the higher priority). At touchdowns that are not queried (see
+//!   choice follows the [`ChoiceRule`]: `priority` (the seed's rule) takes the
+//!   first controller in priority order whose classifier gives
+//!   p > `threshold` (0.5 in the seed; with the seed's three controllers:
+//!   walk > slow walk > high step), else the controller with the highest p;
+//!   `most_probable` takes the controller with the highest p. Ties go to the
+//!   higher priority. At touchdowns that are not queried (see
 //!   [`course_state`]) the current controller carries on.
 //! - `Oracle`: a greedy one-stair look-ahead, not an upper bound. At every
 //!   touchdown it clones the episode, runs each controller in priority order
@@ -79,12 +81,35 @@ impl Bound {
     }
 }
 
-/// The seed's choice rule: the first controller (priority order) with
-/// p > `threshold` (0.5 in the seed), else the most probable (ties to the
-/// higher priority).
-pub fn choose(p: &[f64], threshold: f64) -> usize {
-    if let Some(i) = p.iter().position(|&q| q > threshold) {
-        return i;
+/// How a supervisor turns its classifiers' probabilities into a choice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChoiceRule {
+    /// The seed's rule: the first controller (priority order) with
+    /// p > threshold, else the most probable.
+    Priority,
+    /// The most probable controller.
+    MostProbable,
+}
+
+impl ChoiceRule {
+    pub const ALL: [ChoiceRule; 2] = [ChoiceRule::Priority, ChoiceRule::MostProbable];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ChoiceRule::Priority => "priority",
+            ChoiceRule::MostProbable => "most_probable",
+        }
+    }
+}
+
+/// The choice of `rule` given each controller's p (priority order); ties go
+/// to the higher priority.
+pub fn choose(p: &[f64], rule: ChoiceRule, threshold: f64) -> usize {
+    if rule == ChoiceRule::Priority {
+        if let Some(i) = p.iter().position(|&q| q > threshold) {
+            return i;
+        }
     }
     let mut best = 0;
     for (i, &q) in p.iter().enumerate() {
@@ -118,8 +143,9 @@ pub struct CourseConfig {
     pub finish_margin_m: f64,
     pub no_stair_distance_m: f64,
     pub no_stair_height_m: f64,
-    /// "Predicted to succeed" means p > threshold.
+    /// "Predicted to succeed" means p > threshold (the `priority` rule).
     pub threshold: f64,
+    pub rule: ChoiceRule,
 }
 
 impl Default for CourseConfig {
@@ -135,6 +161,7 @@ impl Default for CourseConfig {
             no_stair_distance_m: 2.5,
             no_stair_height_m: 0.03,
             threshold: 0.5,
+            rule: ChoiceRule::Priority,
         }
     }
 }
@@ -213,7 +240,7 @@ fn decide(
     match policy {
         Policy::Single(g) => *g,
         Policy::Classifiers(bound) => match course_state(td, &ep.terrain, dc, cc) {
-            Some(x) => choose(&bound.iter().map(|b| b.p(&x)).collect::<Vec<f64>>(), cc.threshold),
+            Some(x) => choose(&bound.iter().map(|b| b.p(&x)).collect::<Vec<f64>>(), cc.rule, cc.threshold),
             None => ep.fsm.gait,
         },
         Policy::Oracle => {
@@ -379,12 +406,17 @@ mod tests {
 
     #[test]
     fn choice_follows_priority_then_probability() {
-        assert_eq!(choose(&[0.9, 0.9, 0.9], 0.5), 0);
-        assert_eq!(choose(&[0.2, 0.6, 0.9], 0.5), 1);
-        assert_eq!(choose(&[0.2, 0.4, 0.9], 0.5), 2);
-        assert_eq!(choose(&[0.2, 0.4, 0.3], 0.5), 1);
-        assert_eq!(choose(&[0.3, 0.3, 0.3], 0.5), 0);
-        assert_eq!(choose(&[0.6, 0.8, 0.9], 0.7), 1);
+        use ChoiceRule::*;
+        assert_eq!(choose(&[0.9, 0.9, 0.9], Priority, 0.5), 0);
+        assert_eq!(choose(&[0.2, 0.6, 0.9], Priority, 0.5), 1);
+        assert_eq!(choose(&[0.2, 0.4, 0.9], Priority, 0.5), 2);
+        assert_eq!(choose(&[0.2, 0.4, 0.3], Priority, 0.5), 1);
+        assert_eq!(choose(&[0.3, 0.3, 0.3], Priority, 0.5), 0);
+        assert_eq!(choose(&[0.6, 0.8, 0.9], Priority, 0.7), 1);
+        // most probable ignores the priority order, except on ties
+        assert_eq!(choose(&[0.6, 0.8, 0.9], MostProbable, 0.5), 2);
+        assert_eq!(choose(&[0.9, 0.6, 0.9], MostProbable, 0.5), 0);
+        assert_eq!(choose(&[0.2, 0.6, 0.1, 0.5], MostProbable, 0.5), 1);
     }
 
     #[test]
