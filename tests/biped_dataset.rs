@@ -214,6 +214,6 @@ fn shared_run_up_to_the_stair_gives_each_height_its_own_trial_bit_for_bit() {
             }
         }
     }
-    assert_eq!(compared, prep.stances.len() * 3 * 3 * heights.len());
+    assert_eq!(compared, prep.stances.len() * 3 * prep.gaits.gaits.len() * heights.len());
     assert!(stepped_total < separate_total, "{stepped_total} stepped against {separate_total} separately");
 }

@@ -45,6 +45,13 @@ impl Classifier for HeightRule {
     }
 }
 
+/// The seed's three controllers (walk, slow walk, high step): the gait file without the added ones.
+fn seed_three() -> GaitSet {
+    let mut g = GaitSet::builtin();
+    g.gaits.truncate(3);
+    g
+}
+
 fn rules() -> Vec<Bound> {
     vec![
         Bound::new(HeightRule::boxed("success_walk", 0.05)).unwrap(),
@@ -55,7 +62,7 @@ fn rules() -> Vec<Bound> {
 
 #[test]
 fn the_supervisor_picks_high_step_before_a_high_stair_and_walk_after() {
-    let gaits = Arc::new(GaitSet::builtin());
+    let gaits = Arc::new(seed_three());
     let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { horizon_s: 12.0, ..CourseConfig::default() };
     let reference = Reference::build(&gaits, &dc);
@@ -78,27 +85,34 @@ fn the_supervisor_picks_high_step_before_a_high_stair_and_walk_after() {
     assert_eq!(walk.choices.len(), 3);
 }
 
-/// A gait file with four controllers (a copy of the high step added as a
-/// fourth, lowest-priority one): choices and classifier sets have four entries,
-/// and a rule that trusts only the fourth makes the supervisor use it.
+/// A gait file with one controller more (a copy of the high step added as
+/// the lowest-priority one): choices and classifier sets have an entry more,
+/// and a rule that trusts only the added one makes the supervisor use it.
 #[test]
-fn the_supervisor_works_with_four_controllers() {
+fn the_supervisor_works_with_an_added_controller() {
     let mut set = GaitSet::builtin();
-    let mut tall = set.gaits[2].clone();
-    tall.name = "tall_step".into();
-    set.gaits.push(tall);
+    let mut copy = set.gaits[2].clone();
+    copy.name = "step_copy".into();
+    set.gaits.push(copy);
+    let n = set.gaits.len();
     let gaits = Arc::new(set);
-    let all = vec![
-        ("a.json".to_string(), HeightRule::boxed("success_walk", 0.05)),
-        ("b.json".to_string(), HeightRule::boxed("success_slow_walk", 0.05)),
-        ("c.json".to_string(), HeightRule::boxed("success_high_step", 0.05)),
-        ("d.json".to_string(), HeightRule::boxed("success_tall_step", 1.0)),
-    ];
+    // every controller but the added one is predicted to fail above 5 cm
+    let all: Vec<_> = gaits
+        .gaits
+        .iter()
+        .enumerate()
+        .map(|(i, g)| {
+            (
+                format!("{i}.json"),
+                HeightRule::boxed(&format!("success_{}", g.name), if i + 1 == n { 1.0 } else { 0.05 }),
+            )
+        })
+        .collect();
     let mut p = classifier_policies(all, &gaits).unwrap();
     assert_eq!(p.len(), 1);
     let three = vec![("a.json".to_string(), HeightRule::boxed("success_walk", 0.05))];
     let e = classifier_policies(three, &gaits).err().unwrap().to_string();
-    assert!(e.contains("success_tall_step"), "{e}");
+    assert!(e.contains("success_step_copy"), "{e}");
 
     let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { horizon_s: 8.0, ..CourseConfig::default() };
@@ -106,14 +120,14 @@ fn the_supervisor_works_with_four_controllers() {
     let start = start_stance(&gaits, &dc).unwrap();
     let course = Terrain::with_stairs(vec![Stair { x: 2.0, h: 0.15 }]);
     let sup = run_course(&gaits, &reference, &dc, &cc, &course, &start, &p.remove(0).1);
-    assert_eq!(sup.choices.len(), 4);
-    // Before the 15 cm stair only the fourth is predicted to succeed.
-    assert!(sup.choices[3] > 0 && sup.choices[1] == 0 && sup.choices[2] == 0, "{sup:?}");
+    assert_eq!(sup.choices.len(), n);
+    // Before the 15 cm stair only the added one is predicted to succeed.
+    assert!(sup.choices[n - 1] > 0 && sup.choices[1..n - 1].iter().all(|&c| c == 0), "{sup:?}");
 }
 
 #[test]
 fn classifier_sets_are_grouped_by_method_and_checked() {
-    let gaits = GaitSet::builtin();
+    let gaits = seed_three();
     let all = vec![
         ("a.json".to_string(), HeightRule::boxed("success_high_step", 1.0)),
         ("b.json".to_string(), HeightRule::boxed("success_walk", 0.05)),
@@ -144,7 +158,7 @@ fn classifier_sets_are_grouped_by_method_and_checked() {
 fn the_oracle_climbs_a_stair_the_walk_cannot() {
     use gaitlab::sim::biped::supervisor::random_course;
     use gaitlab::stages::supervisor_eval::evaluate;
-    let gaits = Arc::new(GaitSet::builtin());
+    let gaits = Arc::new(seed_three());
     let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { stairs: 2, horizon_s: 12.0, ..CourseConfig::default() };
     let reference = Reference::build(&gaits, &dc);
@@ -194,18 +208,19 @@ fn course_states_are_labelled_per_controller_by_simulation() {
     let ok = |r: &QueryState, g: usize| r.outcomes[g].reason == Reason::Success;
     assert!(rows.iter().any(|r| ok(r, 2) != ok(r, 0)), "walk and high step labelled alike everywhere");
 
-    // Reverse the gait file: walk becomes index 2, high step index 0.
+    // Reverse the gait file: walk becomes the last, the last the first.
+    let n = gaits.gaits.len();
     let mut rev = GaitSet::builtin();
     rev.gaits.reverse();
     let rev = Arc::new(rev);
     let reference_r = Reference::build(&rev, &dc);
-    let start_r = gaitlab::sim::biped::dataset::Stance { gait: 2, ..start.clone() };
-    let (_, rows_r) = course_queries(&rev, &reference_r, &dc, &cc, &course, &start_r, &Policy::Single(2));
+    let start_r = gaitlab::sim::biped::dataset::Stance { gait: n - 1, ..start.clone() };
+    let (_, rows_r) = course_queries(&rev, &reference_r, &dc, &cc, &course, &start_r, &Policy::Single(n - 1));
     assert_eq!(rows.len(), rows_r.len());
     for (a, b) in rows.iter().zip(&rows_r) {
         assert_eq!(a.x, b.x);
-        for g in 0..3 {
-            assert_eq!(a.outcomes[g].reason, b.outcomes[2 - g].reason, "touchdown {} controller {g}", a.touchdown);
+        for g in 0..n {
+            assert_eq!(a.outcomes[g].reason, b.outcomes[n - 1 - g].reason, "touchdown {} controller {g}", a.touchdown);
         }
     }
 }

@@ -97,10 +97,10 @@ fn a_tuned_gait_beats_its_starting_point_on_its_own_score() {
     let start = GaitSet::builtin();
     let tuned = GaitSet::load(&gaits_out).unwrap();
     // only the tuned controller changed
-    assert_eq!(tuned.gaits.len(), 3);
-    assert_eq!(tuned.gaits[0], start.gaits[0]);
-    assert_eq!(tuned.gaits[1], start.gaits[1]);
-    assert_ne!(tuned.gaits[2], start.gaits[2]);
+    assert_eq!(tuned.gaits.len(), start.gaits.len());
+    for (i, (a, b)) in tuned.gaits.iter().zip(&start.gaits).enumerate() {
+        assert_eq!(a == b, i != 2, "controller {i} ({})", a.name);
+    }
     let obj = objective(&p, &start);
     let before = obj.score(&start.gaits[2]);
     let after = obj.score(&tuned.gaits[2]);
@@ -120,6 +120,38 @@ fn a_tuned_gait_beats_its_starting_point_on_its_own_score() {
     }
     assert_eq!(*best.last().unwrap(), after);
     assert_eq!(data::column_f64(&df, "p_state0_swing_hip", &history).unwrap()[0], start.gaits[2].state0.swing_hip);
+}
+
+/// `start_from` adds a controller that is not in the file, as a copy of
+/// another, at the end, and tunes it; the others are written unchanged. A
+/// `start_from` that is not in the file is named in the error.
+#[test]
+fn a_new_controller_starts_as_a_copy_and_is_appended() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = params(
+        "controller = \"step_copy\"\nstart_from = \"high_step\"\nparameters = [\"dt\"]\nheights_m = [0.2]\n\
+         distances_m = [0.8]\nstances_per_gait = 1\nown_stances = 1\nwarmup_s = 8.0\nsample_s = 6.0\nflat_s = 14.0\n\
+         generations = 1\npopulation = 2",
+    );
+    let c = ctx(dir.path(), "out", &p);
+    GaitTune::run(&p, &c).unwrap();
+    let (gaits_out, history) = outputs(&c);
+    let start = GaitSet::builtin();
+    let tuned = GaitSet::load(&gaits_out).unwrap();
+    let n = start.gaits.len();
+    assert_eq!(tuned.gaits.len(), n + 1);
+    assert_eq!(&tuned.gaits[..n], &start.gaits[..]);
+    assert_eq!(tuned.gaits[n].name, "step_copy");
+    let hs = &start.gaits[start.index("high_step").unwrap()];
+    assert_eq!(tuned.gaits[n].state0, hs.state0, "only dt is tuned");
+    let df = data::read_table(&history).unwrap();
+    assert_eq!(data::column_f64(&df, "p_dt", &history).unwrap()[0], hs.dt, "evaluation 0 is the copy");
+
+    let bad = params("controller = \"step_copy\"\nstart_from = \"hgh_step\"");
+    let c = ctx(dir.path(), "bad", &bad);
+    let e = GaitTune::run(&bad, &c).unwrap_err().to_string();
+    assert!(e.contains("start_from") && e.contains("hgh_step"), "{e}");
+    assert!(GaitTune::check(&GaitTuneParams { controller: "Tall Step".into(), ..bad }).is_err());
 }
 
 /// The same tuning with 1 and 2 threads writes the same bytes.
@@ -163,7 +195,7 @@ fn an_unknown_controller_names_the_stage_the_parameter_and_the_known_ones() {
 }
 
 /// `pipelines/tune.toml` and `tune_smoke.toml` validate and plan source →
-/// three gait_tune stages → report.
+/// four gait_tune stages → report.
 #[test]
 fn the_tuning_pipelines_are_valid() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -175,7 +207,7 @@ fn the_tuning_pipelines_are_valid() {
         let err = common::stderr(&out);
         assert!(out.status.success(), "{name}: {err}");
         let text = String::from_utf8_lossy(&out.stdout).to_string() + &err;
-        for stage in ["tune_high_step", "tune_walk", "tune_slow_walk", "report"] {
+        for stage in ["tune_high_step", "tune_walk", "tune_slow_walk", "tune_tall_step", "report"] {
             assert!(text.contains(stage), "{name}: {stage} not planned:\n{text}");
         }
     }

@@ -22,6 +22,10 @@
 //! it (fixed during the search), plus `own_stances` from each candidate's
 //! own window.
 //!
+//! A controller not yet in the file can be added: with `start_from` it is
+//! appended (lowest priority) as a copy of that controller and tuned from
+//! there.
+//!
 //! **Search** ([`crate::opt::cmaes`]): (μ/μ_w, λ)-CMA-ES with the tutorial's
 //! defaults, λ = `population`, σ₀ = `sigma0`, started at the input
 //! controller, for `generations` generations; the start itself is
@@ -70,6 +74,8 @@ crate::stage_params! {
     pub struct GaitTuneParams {
         /// The controller to tune, by its name in the gait file.
         controller: String, unit "";
+        /// When `controller` is not in the gait file: add it at the end (lowest priority) as a copy of this controller, then tune it (e.g. a tall step from the high step); empty = `controller` must exist.
+        start_from: String = String::new(), unit "";
         /// Parameters to tune (`dt`, `state0.cd` … `state1.stance_ankle`); empty = all 17 FSM parameters.
         parameters: Vec<String> = Vec::new(), unit "";
         /// Explicit ranges, parameter → [lo, hi], e.g. { "state0.swing_hip" = [0.8, 1.6] }; others get the default spans.
@@ -216,6 +222,9 @@ impl Stage for GaitTune {
         if p.controller.is_empty() {
             return bad("controller", "expected the name of a controller in the gait file".into());
         }
+        if !p.controller.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_') {
+            return bad("controller", format!("`{}` must be snake_case (it names columns)", p.controller));
+        }
         let names = p.names();
         for (k, name) in names.iter().enumerate() {
             if param_index(name).is_none() {
@@ -300,8 +309,14 @@ impl Stage for GaitTune {
     fn run(p: &GaitTuneParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         let wall = std::time::Instant::now();
         let input = ctx.input("gaits")?;
-        let gaits = GaitSet::load(input)?;
+        let mut gaits = GaitSet::load(input)?;
         let stage_err = |key: &str, msg: String| anyhow::anyhow!("stage `{}`: parameter `{key}`: {msg}", ctx.stage);
+        if !p.start_from.is_empty() && gaits.index(&p.controller).is_err() {
+            let from = gaits.index(&p.start_from).map_err(|e| stage_err("start_from", e.to_string()))?;
+            let mut added = gaits.gaits[from].clone();
+            added.name = p.controller.clone();
+            gaits.gaits.push(added);
+        }
         let g = gaits.index(&p.controller).map_err(|e| stage_err("controller", e.to_string()))?;
         let mut sources = Vec::new();
         if p.stance_gaits.is_empty() {

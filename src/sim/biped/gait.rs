@@ -202,7 +202,7 @@ mod tests {
     fn builtin_gaits_parse_in_priority_order() {
         let g = GaitSet::builtin();
         let names: Vec<&str> = g.gaits.iter().map(|g| g.name.as_str()).collect();
-        assert_eq!(names, ["walk", "slow_walk", "high_step"]);
+        assert_eq!(names, ["walk", "slow_walk", "high_step", "tall_step"]);
         assert_eq!(g.gaits[2].state0.swing_knee, -2.280);
         assert!(g.index("run").is_err());
     }
