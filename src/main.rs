@@ -279,6 +279,12 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 return Ok(());
             }
             let _lock = lock(&dirs)?;
+            let (binary_commit, binary_dirty) = tracker::build_commit();
+            let git_commit = tracker::git_commit(&ws);
+            let same = tracker::same_changes_as_build(&ws);
+            if let Some(w) = tracker::build_mismatch(git_commit.as_deref(), binary_commit, binary_dirty, same) {
+                eprintln!("{w}");
+            }
             let started = clock::now_secs();
             let t0 = Instant::now();
             let mut record = tracker::RunRecord {
@@ -291,8 +297,10 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 targets: stages,
                 overrides,
                 force,
-                git_commit: tracker::git_commit(&ws),
+                git_commit,
                 git_dirty: tracker::git_dirty(&ws),
+                binary_commit: Some(binary_commit.to_string()),
+                binary_dirty: Some(binary_dirty),
                 threads: rayon::current_num_threads(),
                 jobs,
                 executor: exec.name().into(),

@@ -26,6 +26,39 @@ pub fn git_dirty(dir: &Path) -> Option<bool> {
     out.status.success().then(|| !out.stdout.is_empty())
 }
 
+include!("source_diff.rs");
+
+/// The commit this binary was built from (empty when built outside git) and
+/// whether `src/` or the manifests had uncommitted changes then (build.rs).
+pub fn build_commit() -> (&'static str, bool) {
+    (env!("GAITLAB_BUILD_COMMIT"), env!("GAITLAB_BUILD_DIRTY") == "1")
+}
+
+/// Whether the workspace in `dir` holds the same uncommitted source changes
+/// this binary was built with.
+pub fn same_changes_as_build(dir: &Path) -> bool {
+    source_diff_hash(dir).is_some_and(|h| h.to_string() == env!("GAITLAB_BUILD_DIFF"))
+}
+
+/// A warning when the binary is not built from the workspace's commit (or
+/// was built from uncommitted sources the workspace does not hold,
+/// `same_changes = false`): its outputs record the workspace's commit,
+/// which then does not name the code that made them.
+pub fn build_mismatch(workspace: Option<&str>, binary: &str, binary_dirty: bool, same_changes: bool) -> Option<String> {
+    let ws = workspace?;
+    if binary.is_empty() || (ws == binary && (!binary_dirty || same_changes)) {
+        return None;
+    }
+    let short = |c: &str| c[..c.len().min(10)].to_string();
+    Some(format!(
+        "warning: this binary was built from commit {}{}, the workspace is at {}; outputs record the workspace's \
+         commit. Rebuild (`cargo run --release -- ...`) to run the code the workspace holds.",
+        short(binary),
+        if binary_dirty { " with uncommitted changes to src/" } else { "" },
+        short(ws)
+    ))
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StageRecord {
     pub stage: String,
@@ -54,6 +87,11 @@ pub struct RunRecord {
     pub force: bool,
     pub git_commit: Option<String>,
     pub git_dirty: Option<bool>,
+    /// The commit the binary was built from, and whether its sources were dirty.
+    #[serde(default)]
+    pub binary_commit: Option<String>,
+    #[serde(default)]
+    pub binary_dirty: Option<bool>,
     pub threads: usize,
     pub jobs: usize,
     /// Where the stages ran (`local`, `slurm`).
@@ -180,7 +218,7 @@ pub fn list_table(runs: &[RunRecord]) -> String {
 
 pub fn show(r: &RunRecord) -> String {
     let mut s = format!(
-        "run {}\n  pipeline   {} ({}, hash {})\n  started    {}\n  finished   {}\n  git        {}{}\n  threads    {} (jobs {}, executor {})\n  overrides  {}\n  result     {} ran, {} cached, {} failed, {} skipped in {:.2} s\n\n",
+        "run {}\n  pipeline   {} ({}, hash {})\n  started    {}\n  finished   {}\n  git        {}{}\n  binary     {}{}\n  threads    {} (jobs {}, executor {})\n  overrides  {}\n  result     {} ran, {} cached, {} failed, {} skipped in {:.2} s\n\n",
         r.run_id,
         r.pipeline,
         r.pipeline_file,
@@ -189,6 +227,8 @@ pub fn show(r: &RunRecord) -> String {
         r.finished_at.as_deref().unwrap_or("(did not finish)"),
         r.git_commit.as_deref().unwrap_or("-"),
         if r.git_dirty == Some(true) { " (dirty)" } else { "" },
+        r.binary_commit.as_deref().filter(|c| !c.is_empty()).unwrap_or("-"),
+        if r.binary_dirty == Some(true) { " (built from uncommitted sources)" } else { "" },
         r.threads,
         r.jobs,
         r.executor,
@@ -367,4 +407,24 @@ pub fn export(dirs: &Dirs, path: &Path) -> Result<usize> {
     };
     crate::data::write_parquet(path, &t, &meta)?;
     Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_binary_from_another_commit_or_dirty_sources_is_named() {
+        let (a, b) = ("a".repeat(40), "b".repeat(40));
+        assert_eq!(build_mismatch(Some(&a), &a, false, true), None);
+        assert_eq!(build_mismatch(None, &a, true, false), None, "not a git workspace");
+        assert_eq!(build_mismatch(Some(&a), "", false, false), None, "built outside git");
+        assert_eq!(build_mismatch(Some(&a), &a, true, true), None, "built from the workspace's own changes");
+        let w = build_mismatch(Some(&a), &b, false, true).unwrap();
+        assert!(w.contains(&b[..10]) && w.contains(&a[..10]) && !w.contains("uncommitted"), "{w}");
+        let w = build_mismatch(Some(&a), &a, true, false).unwrap();
+        assert!(w.contains("uncommitted changes to src/"), "{w}");
+        // this very binary knows its commit (the tests run from a git checkout)
+        assert_eq!(build_commit().0.len(), 40);
+    }
 }
