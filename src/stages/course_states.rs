@@ -28,10 +28,13 @@
 //! [`ChoiceRule`] (rows where that rule's choice succeeds), to choose the
 //! supervisor's rule on training courses. Per stair-height band (`bands`
 //! equal bands over [height_min_m, height_max_m], band k =
-//! `band<k>_height_min_m` … `band<k>_height_max_m`): `band<k>_rows`,
+//! [`band<k>_height_min_m`, `band<k>_height_max_m`), the last one closed;
+//! only states with a stair ahead): `band<k>_rows`,
 //! `band<k>_success_rate_<controller>`, `band<k>_any_success_rate` (some
 //! controller succeeds: what perfect choices would give there) and
-//! `band<k>_rule_success_rate_<rule>`.
+//! `band<k>_rule_success_rate_<rule>`; the rates are left out for an empty
+//! band. The states with no stair ahead (after the last stair) have the
+//! same metrics under the prefix `no_stair_` instead of `band<k>_`.
 
 use std::sync::Arc;
 
@@ -63,7 +66,7 @@ pub struct CourseStates;
 
 impl Stage for CourseStates {
     const KIND: &'static str = "course_states";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     const DOC: &'static str =
         "the states the supervisor queries on random training courses (their own seeds), each labelled for every \
          controller by simulating the dataset's trial from a clone of that state (dataset aggregation)";
@@ -80,6 +83,15 @@ impl Stage for CourseStates {
     fn check(p: &CourseStatesParams) -> Result<(), ParamError> {
         if p.bands == 0 {
             return Err(ParamError { key: Some("bands".into()), message: "expected at least 1 band, got 0".into() });
+        }
+        if p.bands > 1 && p.supervisor.height_min_m >= p.supervisor.height_max_m {
+            return Err(ParamError {
+                key: Some("bands".into()),
+                message: format!(
+                    "{} height bands need height_min_m < height_max_m, got {} and {}",
+                    p.bands, p.supervisor.height_min_m, p.supervisor.height_max_m
+                ),
+            });
         }
         SupervisorEval::check(&p.supervisor)
     }
@@ -159,26 +171,74 @@ impl Stage for CourseStates {
             let hits = rows.iter().zip(chosen).filter(|((_, q), &g)| ok(q, g)).count();
             m.insert(format!("rule_success_rate_{}", r.as_str()), hits as f64 / nr);
         }
-        // Per height band: what each controller, perfect choices and each rule achieve there.
+        // Per height band (and for the states with no stair ahead): what each
+        // controller, perfect choices and each rule achieve there.
         let h_col = FEATURE_NAMES.iter().position(|n| *n == "stair_height_m").expect("stair_height_m is a feature");
         let width = (cc.height_max_m - cc.height_min_m) / p.bands as f64;
-        let band_of = |h: f64| (((h - cc.height_min_m) / width).floor().max(0.0) as usize).min(p.bands - 1);
-        for k in 0..p.bands {
-            let in_band: Vec<usize> = (0..rows.len()).filter(|&i| band_of(rows[i].1.x[h_col]) == k).collect();
-            let nb = in_band.len().max(1) as f64;
-            let rate = |f: &dyn Fn(usize) -> bool| in_band.iter().filter(|&&i| f(i)).count() as f64 / nb;
-            m.insert(format!("band{k}_height_min_m"), cc.height_min_m + k as f64 * width);
-            m.insert(format!("band{k}_height_max_m"), cc.height_min_m + (k + 1) as f64 * width);
-            m.insert(format!("band{k}_rows"), in_band.len() as f64);
-            for g in 0..ng {
-                m.insert(format!("band{k}_success_rate_{}", gaits.gaits[g].name), rate(&|i| ok(rows[i].1, g)));
+        let mut groups: Vec<(String, Vec<usize>)> = (0..p.bands).map(|k| (format!("band{k}_"), Vec::new())).collect();
+        groups.push(("no_stair_".into(), Vec::new()));
+        for (i, (_, q)) in rows.iter().enumerate() {
+            let gi = if q.stair_ahead {
+                height_band(q.x[h_col], cc.height_min_m, cc.height_max_m, p.bands)
+            } else {
+                p.bands
+            };
+            groups[gi].1.push(i);
+        }
+        for (k, (pre, members)) in groups.iter().enumerate() {
+            if k < p.bands {
+                m.insert(format!("{pre}height_min_m"), cc.height_min_m + k as f64 * width);
+                m.insert(format!("{pre}height_max_m"), cc.height_min_m + (k + 1) as f64 * width);
             }
-            m.insert(format!("band{k}_any_success_rate"), rate(&|i| (0..ng).any(|g| ok(rows[i].1, g))));
+            m.insert(format!("{pre}rows"), members.len() as f64);
+            if members.is_empty() {
+                continue;
+            }
+            let rate =
+                |f: &dyn Fn(usize) -> bool| members.iter().filter(|&&i| f(i)).count() as f64 / members.len() as f64;
+            for g in 0..ng {
+                m.insert(format!("{pre}success_rate_{}", gaits.gaits[g].name), rate(&|i| ok(rows[i].1, g)));
+            }
+            m.insert(format!("{pre}any_success_rate"), rate(&|i| (0..ng).any(|g| ok(rows[i].1, g))));
             for (r, chosen) in &rule_choices {
-                m.insert(format!("band{k}_rule_success_rate_{}", r.as_str()), rate(&|i| ok(rows[i].1, chosen[i])));
+                m.insert(format!("{pre}rule_success_rate_{}", r.as_str()), rate(&|i| ok(rows[i].1, chosen[i])));
             }
         }
         data::write_parquet(ctx.output("data")?, &t, &ctx.file_meta()).context("writing the course states")?;
         Ok(m)
+    }
+}
+
+/// The band of stair height `h` among `bands` equal bands over [lo, hi]:
+/// [lo + k w, lo + (k + 1) w), the last one closed; heights outside the
+/// range go to the nearest end band.
+pub fn height_band(h: f64, lo: f64, hi: f64, bands: usize) -> usize {
+    if bands <= 1 || hi <= lo {
+        return 0;
+    }
+    let k = ((h - lo) / ((hi - lo) / bands as f64)).floor();
+    if k.is_nan() || k < 0.0 {
+        0
+    } else {
+        (k as usize).min(bands - 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::height_band;
+
+    #[test]
+    fn height_bands_are_half_open_with_the_last_closed() {
+        let b = |h| height_band(h, 0.03, 0.30, 3); // [0.03, 0.12) [0.12, 0.21) [0.21, 0.30]
+        assert_eq!(b(0.03), 0);
+        assert_eq!(b(0.1199), 0);
+        assert_eq!(b(0.1201), 1);
+        assert_eq!(b(0.2101), 2);
+        assert_eq!(b(0.30), 2);
+        assert_eq!(b(0.01), 0, "below the range");
+        assert_eq!(b(0.5), 2, "above the range");
+        assert_eq!(height_band(0.2, 0.03, 0.30, 1), 0);
+        assert_eq!(height_band(f64::NAN, 0.03, 0.30, 4), 0);
     }
 }

@@ -1,6 +1,7 @@
 //! Stage `gait_tune`: tunes one controller of a gait file by CMA-ES on a
 //! declared stair set, and writes the gait file back with that controller
-//! replaced, so tuning several controllers is a chain of stages (each one's
+//! replaced (or appended, when `start_from` adds it), so tuning several
+//! controllers is a chain of stages (each one's
 //! `gaits` output is the next one's `gaits` input, and the last feeds
 //! `stairs_dataset` and `supervisor_eval`).
 //!
@@ -47,7 +48,7 @@
 //!
 //! **Outputs**: `gaits` (`gaits.toml`: the input's controllers in order, the
 //! tuned one replaced by the best evaluated candidate, the start if none
-//! beat it) and `history` (`history.parquet`: one row per evaluation, schema
+//! beat it; a controller added by `start_from` comes last) and `history` (`history.parquet`: one row per evaluation, schema
 //! in `datasets/README.md`). Metrics: `initial_score`, `final_score`
 //! (best), `improvement`, `evaluations`, `best_evaluation`,
 //! `initial_success_fraction`, `final_success_fraction`,
@@ -208,7 +209,7 @@ impl Stage for GaitTune {
             OutputDecl::dataset(
                 "gaits",
                 "gaits.toml",
-                "the input gait file with `controller` replaced by the best candidate",
+                "the input gait file with `controller` replaced by the best candidate (appended, when `start_from` added it)",
             ),
             OutputDecl::dataset(
                 "history",
@@ -222,8 +223,11 @@ impl Stage for GaitTune {
         if p.controller.is_empty() {
             return bad("controller", "expected the name of a controller in the gait file".into());
         }
-        if !p.controller.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_') {
-            return bad("controller", format!("`{}` must be snake_case (it names columns)", p.controller));
+        if !crate::sim::biped::gait::valid_name(&p.controller) {
+            return bad(
+                "controller",
+                format!("`{}`: expected letters, digits and `_` (it names columns)", p.controller),
+            );
         }
         let names = p.names();
         for (k, name) in names.iter().enumerate() {
@@ -311,11 +315,18 @@ impl Stage for GaitTune {
         let input = ctx.input("gaits")?;
         let mut gaits = GaitSet::load(input)?;
         let stage_err = |key: &str, msg: String| anyhow::anyhow!("stage `{}`: parameter `{key}`: {msg}", ctx.stage);
-        if !p.start_from.is_empty() && gaits.index(&p.controller).is_err() {
+        let mut added_from = None;
+        if !p.start_from.is_empty() {
+            // checked even when `controller` exists, so a misspelling does not go unnoticed
             let from = gaits.index(&p.start_from).map_err(|e| stage_err("start_from", e.to_string()))?;
-            let mut added = gaits.gaits[from].clone();
-            added.name = p.controller.clone();
-            gaits.gaits.push(added);
+            if gaits.index(&p.controller).is_ok() {
+                // already in the file: tuned on from there
+            } else {
+                let mut added = gaits.gaits[from].clone();
+                added.name = p.controller.clone();
+                gaits.gaits.push(added);
+                added_from = Some(p.start_from.clone());
+            }
         }
         let g = gaits.index(&p.controller).map_err(|e| stage_err("controller", e.to_string()))?;
         let mut sources = Vec::new();
@@ -407,7 +418,7 @@ impl Stage for GaitTune {
         let header = format!(
             "Written by stage `{}` (gait_tune) of pipeline `{}` from {}.\n\
              Controller `{}` tuned by CMA-ES ({} evaluations): score {:.3} -> {:.3}\n\
-             (stair success {:.3} -> {:.3}); the other controllers are copied from the input.\n\
+             (stair success {:.3} -> {:.3}); the other controllers are copied from the input{}.\n\
              Same format as pipelines/gaits.toml.",
             ctx.stage,
             ctx.pipeline,
@@ -421,6 +432,7 @@ impl Stage for GaitTune {
             best_score,
             first.success_fraction,
             best_parts.success_fraction,
+            added_from.map(|f| format!(", and `{}` was added as a copy of `{f}`", p.controller)).unwrap_or_default(),
         );
         let text = gait_file_text(&header, &out);
         GaitSet::parse(&text, "the written gait file").context("gait_tune wrote a gait file it cannot read")?;

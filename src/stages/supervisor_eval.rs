@@ -448,6 +448,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_rule_is_read_from_the_pipeline_file_and_reaches_the_course_config() {
+        use crate::stages::params::{Params, RawParams};
+        let parse = |text: &str| {
+            let t: toml::Table = toml::from_str(text).unwrap();
+            SupervisorParams::from_raw(&t.into_iter().collect::<RawParams>())
+        };
+        assert_eq!(parse("").unwrap().configs().1.rule, ChoiceRule::Priority, "the seed's rule by default");
+        assert_eq!(parse("rule = \"most_probable\"").unwrap().configs().1.rule, ChoiceRule::MostProbable);
+        let e = parse("rule = \"best\"").err().expect("an unknown rule is refused");
+        assert!(e.message.contains("best"), "{}", e.message);
+    }
+
+    #[test]
     fn a_missing_model_file_is_named_in_the_error() {
         let e = load_classifier(Path::new("models/gpc_walk_ep.json")).err().unwrap().to_string();
         assert!(e.contains("models/gpc_walk_ep.json"), "{e}");

@@ -41,9 +41,6 @@ pub const SEED_TABLE1: [(&str, f64, f64, f64, f64); 3] = [
     ("high_step", 0.826, 0.7756, 0.8230, 0.7731),
 ];
 
-/// Supervisor policies in the order the biped stage defines them.
-pub const POLICIES: [&str; 6] = ["walk", "slow_walk", "high_step", "ep", "laplace", "oracle"];
-
 /// True for metrics that measure time on the wall clock (shown only in the run facts).
 pub fn is_timing(metric: &str) -> bool {
     crate::pipeline::state::is_timing_metric(metric)

@@ -158,7 +158,7 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
          every touchdown like the dataset's stances (the next stair within the classifiers' training grid, not \
          mid-climb; elsewhere it keeps its controller) asks each controller's classifier (EP or Laplace) for its \
          probability of success and chooses by the stage's `rule`: `priority` (the seed's) takes the first \
-         controller in priority order with p > 0.5, else the most probable one; `most_probable` takes the most \
+         controller in priority order with p > `threshold` (0.5 by default), else the most probable one; `most_probable` takes the most \
          probable one (rules here: {}); and the oracle. \
          The oracle is a greedy one-stair look-ahead, not an upper bound: at every touchdown it simulates each \
          controller in priority order through the next stair with the dataset's trial (5 s, success = the stair \
@@ -242,7 +242,8 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
 /// What limits the supervisor, per stair height, from the `course_states`
 /// metrics: each controller's success on the states the supervisor queried
 /// on training courses, some controller's (perfect choices), and each
-/// choice rule's, off-policy on the same states.
+/// choice rule's on the same states (the driving rule's on-policy, the
+/// others off-policy).
 fn limits(b: &mut Builder) {
     let course_states: Vec<_> = b
         .inputs
@@ -252,34 +253,50 @@ fn limits(b: &mut Builder) {
         .collect();
     for cs in course_states {
         let m = &cs.metrics;
-        let mut controllers: Vec<&str> = m.keys().filter_map(|k| k.strip_prefix("band0_success_rate_")).collect();
+        // top-level keys name the controllers and rules (a band's may be missing when it is empty)
+        let mut controllers: Vec<&str> = m.keys().filter_map(|k| k.strip_prefix("success_rate_")).collect();
         controllers.sort_by_key(|c| controller_rank(c));
-        let rules: Vec<&str> = m.keys().filter_map(|k| k.strip_prefix("band0_rule_success_rate_")).collect();
+        let rules: Vec<&str> = m.keys().filter_map(|k| k.strip_prefix("rule_success_rate_")).collect();
+        let drove = cs.params.as_ref().and_then(|p| p.get("rule")).and_then(|r| r.as_str()).unwrap_or("priority");
         b.para(&format!(
             "What limits the supervisor, per stair height (stage `{}`): the states at which the supervisor queried \
              its classifiers on training courses (not the evaluation courses), each labelled for every controller \
              by simulating the dataset's trial from it. *Some controller* is the share of states from which at \
              least one controller succeeds: the most that perfect choices at these states give. The rule columns \
-             apply each choice rule to the driving classifiers' probabilities at the same states (off-policy: \
-             the rules would visit other states on a real course); the supervisor's rule is chosen by the *all \
-             heights* row, on training courses.",
+             apply each choice rule to the driving classifiers' probabilities at the same states; the rule marked \
+             *drove* chose the controllers that produced these states, the others are off-policy (on a real \
+             course they would visit other states). Heights are the stair ahead's, in half-open bands (the last \
+             one closed); *no stair ahead* are the touchdowns after the last stair. Compare the rules, and the \
+             best single controller, on the *all heights* row: these are training courses, not the evaluation \
+             courses.",
             cs.stage
         ));
         let mut header = vec!["stair height (m)".to_string(), "states".to_string()];
         header.extend(controllers.iter().map(|c| display(c)));
         header.push("some controller".into());
-        header.extend(rules.iter().map(|r| format!("rule `{r}`")));
+        header.extend(rules.iter().map(|r| format!("rule `{r}`{}", if *r == drove { " (drove)" } else { "" })));
         let mut t = MdTable::new(&header);
+        // (metric prefix, row label): the bands in order, then the states with no stair ahead
+        let mut groups: Vec<(String, String)> = Vec::new();
         let mut k = 0;
-        while let Some(&n) = m.get(&format!("band{k}_rows")) {
+        while m.contains_key(&format!("band{k}_rows")) {
             let g = |name: &str| m.get(&format!("band{k}_{name}")).copied();
-            let mut row =
-                vec![format!("{}–{}", fixed(g("height_min_m"), 3), fixed(g("height_max_m"), 3)), count(Some(n))];
+            groups.push((
+                format!("band{k}_"),
+                format!("{}–{}", fixed(g("height_min_m"), 3), fixed(g("height_max_m"), 3)),
+            ));
+            k += 1;
+        }
+        if m.contains_key("no_stair_rows") {
+            groups.push(("no_stair_".into(), "no stair ahead".into()));
+        }
+        for (pre, label) in groups {
+            let g = |name: &str| m.get(&format!("{pre}{name}")).copied();
+            let mut row = vec![label, count(g("rows"))];
             row.extend(controllers.iter().map(|c| fixed(g(&format!("success_rate_{c}")), 3)));
             row.push(fixed(g("any_success_rate"), 3));
             row.extend(rules.iter().map(|r| fixed(g(&format!("rule_success_rate_{r}")), 3)));
             t.push(row);
-            k += 1;
         }
         let mut row = vec!["all heights".to_string(), count(m.get("rows").copied())];
         row.extend(controllers.iter().map(|c| fixed(m.get(&format!("success_rate_{c}")).copied(), 3)));
@@ -332,13 +349,13 @@ mod tests {
     #[test]
     fn the_limits_table_reads_the_course_state_bands() {
         let kv = [
-            ("completion_rate_ep", 0.1),
             ("chosen_success_rate", 0.7),
             ("oracle_success_rate", 0.9),
             ("rows", 30.0),
             ("success_rate_walk", 0.4),
             ("success_rate_high_step", 0.8),
             ("rule_success_rate_priority", 0.6),
+            ("rule_success_rate_most_probable", 0.65),
             ("band0_rows", 20.0),
             ("band0_height_min_m", 0.03),
             ("band0_height_max_m", 0.165),
@@ -353,15 +370,27 @@ mod tests {
             ("band1_success_rate_high_step", 0.6),
             ("band1_any_success_rate", 0.8),
             ("band1_rule_success_rate_priority", 0.4),
+            ("band1_rule_success_rate_most_probable", 0.5),
+            ("band2_rows", 0.0),
+            ("band2_height_min_m", 0.3),
+            ("band2_height_max_m", 0.4),
+            ("no_stair_rows", 0.0),
         ];
-        let r = build(&Inputs { metrics: vec![sm("course_states", &kv)], ..Default::default() }, &Options::default())
-            .unwrap();
+        let mut cs = sm("course_states", &kv);
+        cs.params = Some(serde_json::json!({ "rule": "priority" }));
+        let sup = sm("supervisor", &[("completion_rate_ep", 0.1)]);
+        let r = build(&Inputs { metrics: vec![sup, cs], ..Default::default() }, &Options::default()).unwrap();
         let l = lines_of(&r.markdown);
         let i = l.iter().position(|x| x.starts_with("| stair height (m) |")).expect("limits table");
-        assert_eq!(l[i], "| stair height (m) | states | walk | high step | some controller | rule `priority` |");
-        assert_eq!(l[i + 2], "| 0.030–0.165 | 20 | 0.550 | 0.900 | 0.950 | 0.700 |");
-        assert_eq!(l[i + 3], "| 0.165–0.300 | 10 | 0.100 | 0.600 | 0.800 | 0.400 |");
-        assert_eq!(l[i + 4], "| all heights | 30 | 0.400 | 0.800 | 0.900 | 0.600 |");
+        assert_eq!(
+            l[i],
+            "| stair height (m) | states | walk | high step | some controller | rule `most_probable` | rule `priority` (drove) |"
+        );
+        assert_eq!(l[i + 2], "| 0.030–0.165 | 20 | 0.550 | 0.900 | 0.950 | — | 0.700 |");
+        assert_eq!(l[i + 3], "| 0.165–0.300 | 10 | 0.100 | 0.600 | 0.800 | 0.500 | 0.400 |");
+        assert_eq!(l[i + 4], "| 0.300–0.400 | 0 | — | — | — | — | — |", "an empty band has no rates");
+        assert_eq!(l[i + 5], "| no stair ahead | 0 | — | — | — | — | — |");
+        assert_eq!(l[i + 6], "| all heights | 30 | 0.400 | 0.800 | 0.900 | 0.650 | 0.600 |");
     }
 
     #[test]

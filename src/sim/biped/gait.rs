@@ -63,7 +63,13 @@ struct GaitFile {
 /// editing it makes exactly their outputs stale.
 pub const GAITS_TOML: &str = include_str!("../../../pipelines/gaits.toml");
 
-/// The controllers, in priority order (walk, slow walk, high step).
+/// A controller name is non-empty and made of ASCII letters, digits and `_`
+/// (it names columns: `success_<name>`).
+pub fn valid_name(name: &str) -> bool {
+    !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// The controllers, in priority order (in `pipelines/gaits.toml`: walk, slow walk, high step, tall step).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GaitSet {
     pub gaits: Vec<Gait>,
@@ -79,7 +85,7 @@ impl GaitSet {
             return Err(bad("no [[gait]] tables: at least one controller is needed".into()));
         }
         for (i, g) in f.gait.iter().enumerate() {
-            if g.name.is_empty() || g.name.contains(|c: char| !(c.is_ascii_alphanumeric() || c == '_')) {
+            if !valid_name(&g.name) {
                 return Err(bad(format!(
                     "gait {}: name `{}` must be non-empty snake_case (letters, digits, `_`): it names columns",
                     i + 1,

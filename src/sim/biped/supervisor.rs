@@ -104,16 +104,17 @@ impl ChoiceRule {
 }
 
 /// The choice of `rule` given each controller's p (priority order); ties go
-/// to the higher priority.
+/// to the higher priority, and a NaN p counts as the lowest.
 pub fn choose(p: &[f64], rule: ChoiceRule, threshold: f64) -> usize {
     if rule == ChoiceRule::Priority {
         if let Some(i) = p.iter().position(|&q| q > threshold) {
             return i;
         }
     }
+    let key = |q: f64| if q.is_nan() { f64::NEG_INFINITY } else { q };
     let mut best = 0;
     for (i, &q) in p.iter().enumerate() {
-        if q > p[best] {
+        if key(q) > key(p[best]) {
             best = i;
         }
     }
@@ -288,6 +289,9 @@ pub struct QueryState {
     pub x: [f64; 19],
     /// The controller the policy chose there.
     pub chosen: usize,
+    /// Whether a stair lies ahead (else the state describes the stand-in
+    /// stair `no_stair_distance_m`, `no_stair_height_m`).
+    pub stair_ahead: bool,
     /// Per controller (gait order): the dataset's trial from a clone of the
     /// episode at this touchdown, switched to that controller, on the stair
     /// the state describes (or none, when no stair is ahead).
@@ -315,7 +319,7 @@ pub fn course_queries(
         let Some(x) = course_state(td, &ep.terrain, dc, cc) else { return };
         let edge = queried_stair(td, &ep.terrain, dc).map(|s| s.x);
         let outcomes = (0..ep.gaits.gaits.len()).map(|g| trial_from(ep, g, edge, reference, dc)).collect();
-        out.push(QueryState { touchdown: k, time_s: td.time_s, x, chosen, outcomes });
+        out.push(QueryState { touchdown: k, time_s: td.time_s, x, chosen, stair_ahead: edge.is_some(), outcomes });
     });
     (res, out)
 }
@@ -417,6 +421,8 @@ mod tests {
         assert_eq!(choose(&[0.6, 0.8, 0.9], MostProbable, 0.5), 2);
         assert_eq!(choose(&[0.9, 0.6, 0.9], MostProbable, 0.5), 0);
         assert_eq!(choose(&[0.2, 0.6, 0.1, 0.5], MostProbable, 0.5), 1);
+        assert_eq!(choose(&[f64::NAN, 0.3, 0.6], MostProbable, 0.5), 2, "a NaN first is not a maximum");
+        assert_eq!(choose(&[0.2, f64::NAN, 0.1], Priority, 0.5), 0);
     }
 
     #[test]
