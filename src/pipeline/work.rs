@@ -309,3 +309,28 @@ fn exec_checked(unit_dir: &Path, kinds: &'static super::stage::Registry) -> Resu
     }
     perform(&p, inst, &unit, false)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// A shard's metrics go to disk as JSON and come back for the merge
+    /// (Slurm); they must come back bit for bit, or a merged sum differs
+    /// from the local run's in its last bits (serde_json's default float
+    /// parser is not exact; the crate's `float_roundtrip` feature is).
+    #[test]
+    fn metrics_survive_the_done_file_bit_for_bit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut metrics = Metrics::new();
+        for i in 0..20_000 {
+            let v: f64 = rng.random::<f64>() * 10f64.powi(rng.random_range(-6..6));
+            metrics.insert(format!("m{i}"), v);
+        }
+        metrics.insert("sum".into(), 383.66999999997915);
+        let done = Done { fingerprint: "f".into(), metrics: metrics.clone(), seconds: 1.0 };
+        let back: Done = serde_json::from_slice(&serde_json::to_vec(&done).unwrap()).unwrap();
+        let bad: Vec<_> = metrics.iter().filter(|(k, v)| back.metrics[*k].to_bits() != v.to_bits()).take(3).collect();
+        assert!(bad.is_empty(), "{bad:?}");
+    }
+}
