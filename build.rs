@@ -17,16 +17,8 @@ fn main() {
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         .unwrap_or_default();
     let diff = source_diff_hash(std::path::Path::new("."));
-    let dirty = diff.is_some_and(|d| d != empty_diff_hash());
+    let dirty = diff.is_some_and(|d| d != hash_bytes(&[]));
     println!("cargo:rustc-env=GAITLAB_BUILD_COMMIT={commit}");
     println!("cargo:rustc-env=GAITLAB_BUILD_DIRTY={}", if dirty { "1" } else { "0" });
     println!("cargo:rustc-env=GAITLAB_BUILD_DIFF={}", diff.unwrap_or(0));
-}
-
-/// What [`source_diff_hash`] gives for a clean tree (an empty diff).
-fn empty_diff_hash() -> u64 {
-    use std::hash::{Hash, Hasher};
-    let mut h = std::hash::DefaultHasher::new();
-    Vec::<u8>::new().hash(&mut h);
-    h.finish()
 }

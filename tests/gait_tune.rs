@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use gaitlab::data;
-use gaitlab::sim::biped::tune::{ScoreWeights, StairObjective};
+use gaitlab::sim::biped::tune::StairObjective;
 use gaitlab::sim::biped::GaitSet;
 use gaitlab::stages::gait_tune::{GaitTune, GaitTuneParams};
 use gaitlab::stages::params::{Params, RawParams};
@@ -52,29 +52,11 @@ fn outputs(c: &StageCtx) -> (PathBuf, PathBuf) {
     (c.outputs["gaits"].clone(), c.outputs["history"].clone())
 }
 
-/// The objective the stage builds from `p` (as its docs say), for re-scoring.
+/// The stage's objective for `p` (stances from every other controller), for re-scoring.
 fn objective(p: &GaitTuneParams, gaits: &GaitSet) -> StairObjective {
     let g = gaits.index(&p.controller).unwrap();
     let sources: Vec<usize> = (0..gaits.gaits.len()).filter(|&o| o != g).collect();
-    let cfg = gaitlab::sim::biped::dataset::DatasetConfig {
-        warmup_s: p.warmup_s,
-        sample_s: p.sample_s,
-        ..Default::default()
-    };
-    let mut obj = StairObjective::with_stances(
-        gaits.clone(),
-        g,
-        &sources,
-        p.stances_per_gait,
-        p.own_stances,
-        p.distances_m.clone(),
-        p.heights_m.clone(),
-        cfg,
-    );
-    obj.speed_band = (p.speed_min_mps, p.speed_max_mps);
-    obj.weights = ScoreWeights { success: p.weight_success, flat: p.weight_flat, speed: p.weight_speed };
-    obj.flat_s = p.flat_s;
-    obj
+    p.objective(gaits, g, &sources)
 }
 
 /// The high step on a 20 cm stair at three distances, from one walk stance,

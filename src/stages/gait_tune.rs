@@ -135,6 +135,25 @@ crate::stage_params! {
 }
 
 impl GaitTuneParams {
+    /// The objective that scores candidates for controller `g` of `gaits`,
+    /// with fixed start stances from the controllers `sources`.
+    pub fn objective(&self, gaits: &GaitSet, g: usize, sources: &[usize]) -> StairObjective {
+        let mut obj = StairObjective::with_stances(
+            gaits.clone(),
+            g,
+            sources,
+            self.stances_per_gait,
+            self.own_stances,
+            self.distances_m.clone(),
+            self.heights_m.clone(),
+            self.config(),
+        );
+        obj.speed_band = (self.speed_min_mps, self.speed_max_mps);
+        obj.weights = ScoreWeights { success: self.weight_success, flat: self.weight_flat, speed: self.weight_speed };
+        obj.flat_s = self.flat_s;
+        obj
+    }
+
     fn config(&self) -> DatasetConfig {
         DatasetConfig {
             horizon_s: self.horizon_s,
@@ -317,11 +336,9 @@ impl Stage for GaitTune {
         let stage_err = |key: &str, msg: String| anyhow::anyhow!("stage `{}`: parameter `{key}`: {msg}", ctx.stage);
         let mut added_from = None;
         if !p.start_from.is_empty() {
-            // checked even when `controller` exists, so a misspelling does not go unnoticed
+            // checked even when `controller` exists (then it is tuned on from there), so a misspelling shows
             let from = gaits.index(&p.start_from).map_err(|e| stage_err("start_from", e.to_string()))?;
-            if gaits.index(&p.controller).is_ok() {
-                // already in the file: tuned on from there
-            } else {
+            if gaits.index(&p.controller).is_err() {
                 let mut added = gaits.gaits[from].clone();
                 added.name = p.controller.clone();
                 gaits.gaits.push(added);
@@ -347,19 +364,7 @@ impl Stage for GaitTune {
                 ));
             }
         }
-        let mut obj = StairObjective::with_stances(
-            gaits.clone(),
-            g,
-            &sources,
-            p.stances_per_gait,
-            p.own_stances,
-            p.distances_m.clone(),
-            p.heights_m.clone(),
-            p.config(),
-        );
-        obj.speed_band = (p.speed_min_mps, p.speed_max_mps);
-        obj.weights = ScoreWeights { success: p.weight_success, flat: p.weight_flat, speed: p.weight_speed };
-        obj.flat_s = p.flat_s;
+        let obj = p.objective(&gaits, g, &sources);
         if obj.fixed_stances.is_empty() && p.own_stances == 0 {
             anyhow::bail!(
                 "stage `{}`: no fixed stance could be sampled from {:?} and own_stances = 0",
