@@ -41,6 +41,10 @@ pub struct AcParams {
     /// averaged (Polyak–Ruppert) for the returned policy; 0 = last iterate.
     #[serde(default)]
     pub average_last: f64,
+    /// The actor's starting mean action when there is no warm start (w_μ all
+    /// equal to it: a constant policy); `None` = 0, the nominal pattern.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_u: Option<f64>,
 }
 
 impl AcParams {
@@ -64,6 +68,7 @@ impl AcParams {
             grid: task.default_grid(),
             seed: 0,
             average_last: task.default_average_last(),
+            start_u: None,
         }
     }
 }
@@ -221,7 +226,13 @@ pub fn train(
     }
     let n = net.len();
     let (mut v, mut pol) = match init {
-        None => (vec![0.0; n], GaussianPolicy::new(n, p.sigma_max)),
+        None => {
+            let mut pol = GaussianPolicy::new(n, p.sigma_max);
+            if let Some(u) = p.start_u {
+                pol.w_mu.fill(u);
+            }
+            (vec![0.0; n], pol)
+        }
         Some(prev) => {
             if prev.task != env.task() || prev.state_names != names {
                 return Err(RlError::Policy(format!(

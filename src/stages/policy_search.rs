@@ -7,7 +7,10 @@
 //!   among the actions that never fall; walking: the fastest action that
 //!   never falls. Searched by default on the `evaluation` episodes, i.e.
 //!   the best constant in hindsight on exactly the episodes it is reported
-//!   on: no constant action does better there (the study's definition for
+//!   on: no constant action does better there, to the grid's resolution
+//!   (v2's 0.02 rad grid missed the better of stepping's two basins and
+//!   reported 0.327° at −0.09 rad instead of 0.215° at −0.0375 rad; the
+//!   GP model's fixed points showed the second basin) (the study's definition for
 //!   walking: "the fastest constant action that never falls in the
 //!   evaluation episodes").
 //! - `feedback`: a hand-designed linear law on the section state,
@@ -53,8 +56,10 @@ crate::stage_params! {
         sections: usize = 40, unit "sections";
         /// First section of the score window (1-based).
         from: usize = 10, unit "section";
-        /// Coarse step of the constant-action grid.
-        u_step: f64 = 0.02, unit "rad";
+        /// Coarse step of the constant-action grid. The stepping landscape has two basins
+        /// (measured on the evaluation episodes: 0.327° at −0.09 rad, 0.215° at −0.0375 rad),
+        /// the better one only ~0.015 rad wide: a 0.02 step stepped over it.
+        u_step: f64 = 0.005, unit "rad";
         /// feedback: offsets added to the best constant for u0.
         u0_offsets: Option<Vec<f64>> = None, unit "rad";
         /// feedback gains on the first state column (stepping θ_roll, walking pitch); default per task.
@@ -157,7 +162,7 @@ pub struct PolicySearch;
 
 impl Stage for PolicySearch {
     const KIND: &'static str = "policy_search";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     const DOC: &'static str = "hand-made baselines by grid search on the simulator: the best constant action, or a linear feedback law on the section state";
     type Params = PolicySearchParams;
     fn inputs() -> Vec<InputDecl> {

@@ -16,7 +16,9 @@
 //! walking uses grid 5 and average_last 0.5 in the paper pipeline (0.165 m/s
 //! and 1 fall in 25 episodes, against 0.132 m/s and 11 falls with the
 //! defaults grid 4, average_last 0), set as parameters there; the defaults
-//! here are unchanged, since the model-free learner shares them.
+//! here are unchanged, since the model-free learner shares them. `start`
+//! was compared the same way (stepping: the model constant is better at all
+//! three iterations; walking: it falls, so the paper keeps u = 0 there).
 
 use anyhow::Context;
 
@@ -53,6 +55,8 @@ crate::stage_params! {
         exit_reward: Option<f64> = None, unit "1";
         /// Return the actor weights averaged over this fraction of the last episodes (Polyak–Ruppert; 0 = the last iterate, as in the seed; default 0.5 stepping, 0 walking).
         average_last: Option<f64> = None, unit "1";
+        /// Where the actor starts without `init`: `zero` (u = 0, the nominal pattern, as in the seed) or `model_constant` (the constant action with the best mean return on the GP model, from a grid over the data's action range; no simulator transitions).
+        start: ActorStart = ActorStart::Zero, unit "";
         /// Seed of the learner's random streams (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
         /// Learning iteration: each has its own random stream.
@@ -61,6 +65,56 @@ crate::stage_params! {
 }
 
 pub struct RlTrain;
+
+/// The actor's starting point when there is no warm start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActorStart {
+    Zero,
+    ModelConstant,
+}
+
+/// Constants tried by [`best_model_constant`], and model episodes per constant.
+const START_GRID: usize = 31;
+const START_EPISODES: usize = 40;
+
+/// The constant action with the highest mean return on the model: every
+/// constant of an even grid over `u_range` runs the same episodes (start
+/// states and model noise from one seed: common random numbers), so the
+/// comparison is between actions, not draws. The actor-critic is a local
+/// method; started at u = 0 it settles in the nearest basin of the model,
+/// which need not be the best one.
+pub(crate) fn best_model_constant(
+    env: &ModelEnv,
+    starts: &[Vec<f64>],
+    u_range: (f64, f64),
+    sections: usize,
+    seed: u64,
+) -> f64 {
+    use rand::{Rng, SeedableRng};
+    let score = |u: f64| -> f64 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut total = 0.0;
+        for _ in 0..START_EPISODES {
+            let mut x = starts[rng.random_range(0..starts.len())].clone();
+            for _ in 0..sections {
+                let (xn, r, done) = env.step(&x, u, &mut rng);
+                total += r;
+                if done {
+                    break;
+                }
+                x = xn;
+            }
+        }
+        total / START_EPISODES as f64
+    };
+    let grid: Vec<f64> =
+        (0..START_GRID).map(|i| u_range.0 + (u_range.1 - u_range.0) * i as f64 / (START_GRID - 1) as f64).collect();
+    let scores: Vec<f64> = grid.iter().map(|&u| score(u)).collect();
+    // The first best (NaN never wins), so ties resolve the same way every run.
+    let best = (0..grid.len()).fold(0, |b, i| if scores[i] > scores[b] || !(scores[b] == scores[b]) { i } else { b });
+    grid[best]
+}
 
 /// The actor-critic settings from a stage's parameters (shared with
 /// `model_free_train`): the task's defaults ([`AcParams::for_task`]) where a
@@ -163,6 +217,19 @@ pub(crate) fn train_on(
     };
     let net = NgNet::new(lo.clone(), hi.clone(), ac.grid);
     let env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
+    let ac = AcParams {
+        start_u: match (init, p.start) {
+            (None, ActorStart::ModelConstant) => Some(best_model_constant(
+                &env,
+                &data.starts,
+                (u_lo, u_hi),
+                p.sections,
+                crate::seed::derive_seed(seed, "start"),
+            )),
+            _ => None,
+        },
+        ..ac
+    };
     let mut on = ModelStarts { env: &env, starts: &data.starts };
     let (policy, curve) = train(&mut on, net, init, &ac, None, tick)?;
     Ok((policy, curve, data.rows))
@@ -256,5 +323,35 @@ impl Stage for RlTrain {
             ("basis_functions".into(), basis_functions as f64),
             ("sim_transitions".into(), rows as f64),
         ]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rl::model::LinearGaussian;
+    use crate::sim::stepping::SteppingConfig;
+
+    #[test]
+    fn the_model_constant_is_the_closed_form_fixed_point() {
+        // next_roll = 0.5 roll + 2 u: under a constant u the roll settles at 4u, so
+        // u* = θ_d/4 keeps an episode started at θ_d there with zero cost; any
+        // other constant pays. The grid's point nearest θ_d/4 must win.
+        let m = LinearGaussian {
+            features: vec!["roll_rad".into(), "u_rad".into()],
+            targets: vec!["next_roll_rad".into()],
+            a: vec![vec![0.5, 2.0]],
+            c: vec![0.0],
+            noise_var: vec![0.0],
+        };
+        let range = (-0.15, 0.05);
+        let env = ModelEnv::new(&m, Task::Stepping, vec![-1.0], vec![1.0], 0.0, range, -1.0).unwrap();
+        let theta_d = SteppingConfig::default().theta_d;
+        let u = best_model_constant(&env, &[vec![theta_d]], range, 40, 3);
+        let step = (range.1 - range.0) / (START_GRID - 1) as f64;
+        assert!((u - theta_d / 4.0).abs() <= 0.5 * step + 1e-12, "chose {u}, closed form {}", theta_d / 4.0);
+        // Started elsewhere, the same constant wins: over 40 sections the steady state outweighs the transient.
+        let u2 = best_model_constant(&env, &[vec![0.0], vec![-0.2]], range, 40, 3);
+        assert_eq!(u2, u);
     }
 }
