@@ -26,7 +26,8 @@
 //!   `tuning` episodes, disjoint from the evaluation.
 //!
 //! Both write a policy JSON (sim_transitions 0: hand-made) and the table of
-//! every candidate's score.
+//! every candidate's score; the metric `search_transitions` counts the
+//! simulator transitions the search ran to find the policy.
 
 use anyhow::Context;
 
@@ -111,6 +112,8 @@ struct Search<'a> {
     base_seed: u64,
     /// (u0, gains, score) of every candidate, in the order tried.
     tried: Vec<(f64, Vec<f64>, Score)>,
+    /// Simulator transitions the search has run (a fall ends an episode).
+    transitions: u64,
 }
 
 impl Search<'_> {
@@ -121,6 +124,7 @@ impl Search<'_> {
             (u0 + du).clamp(lo, hi)
         };
         let runs = evaluate_with(self.task, &rule, self.p.episodes, self.p.sections, &self.d, self.base_seed);
+        self.transitions += runs.iter().map(|r| r.actions.len() as u64 + u64::from(r.fell)).sum::<u64>();
         let per = per_episode(self.task, &runs, self.p.from, self.p.sections);
         let s = Score { metric: crate::report::stats::mean_std(&per).0, falls: runs.iter().filter(|r| r.fell).count() };
         self.tried.push((u0, gains.to_vec(), s));
@@ -162,7 +166,7 @@ pub struct PolicySearch;
 
 impl Stage for PolicySearch {
     const KIND: &'static str = "policy_search";
-    const VERSION: u32 = 3;
+    const VERSION: u32 = 4;
     const DOC: &'static str = "hand-made baselines by grid search on the simulator: the best constant action, or a linear feedback law on the section state";
     type Params = PolicySearchParams;
     fn inputs() -> Vec<InputDecl> {
@@ -209,8 +213,14 @@ impl Stage for PolicySearch {
         let set = p.episode_set.clone().unwrap_or_else(|| {
             if p.policy_kind == PolicyKind::BestConstant { "evaluation" } else { "tuning" }.to_string()
         });
-        let mut search =
-            Search { task, p, d: p.disturbance.get(task)?, base_seed: episode_set_seed(ctx, &set), tried: vec![] };
+        let mut search = Search {
+            task,
+            p,
+            d: p.disturbance.get(task)?,
+            base_seed: episode_set_seed(ctx, &set),
+            tried: vec![],
+            transitions: 0,
+        };
         let dims = task.state_columns().len();
         let given = match ctx.input_opt("constant") {
             Some(path) => match super::stepping_rollouts::read_policy(path, task)?.controller {
@@ -258,6 +268,7 @@ impl Stage for PolicySearch {
                         search.base_seed,
                         &|| {},
                     );
+                    search.transitions += runs.len() as u64;
                     (0..dims).map(|i| runs.iter().map(|t| t.x[i]).sum::<f64>() / runs.len().max(1) as f64).collect()
                 }
             };
@@ -297,6 +308,8 @@ impl Stage for PolicySearch {
             .i64("falls", "", search.tried.iter().map(|c| c.2.falls as i64).collect());
         data::write_parquet(ctx.output("grid")?, &t, &ctx.file_meta()).context("writing the search grid")?;
         metrics.insert("candidates".into(), search.tried.len() as f64);
+        // The policy itself records 0 (hand-made), but finding it ran the simulator this much.
+        metrics.insert("search_transitions".into(), search.transitions as f64);
         Ok(metrics)
     }
 }

@@ -243,6 +243,45 @@ fn task_better(task: Task, a: f64, b: f64) -> bool {
     }
 }
 
+/// What the hand-made baselines' grid searches (`policy_search`, metric
+/// `search_transitions`) ran on the simulator: their rows count no
+/// transitions, since no learner used them, but they were not free.
+fn search_cost(b: &Builder<'_>, task: Task) -> Option<String> {
+    let parts: Vec<String> = b
+        .inputs
+        .metrics
+        .iter()
+        .filter(|m| m.params.as_ref().and_then(|p| p.get("task")).and_then(|t| t.as_str()) == Some(task.name()))
+        .filter_map(|m| {
+            let n = m.metrics.get("search_transitions")?;
+            let set = m
+                .params
+                .as_ref()
+                .and_then(|p| p.get("episode_set"))
+                .and_then(|v| v.as_str())
+                .map(str::to_string)
+                .unwrap_or_else(|| {
+                    let kind = m.params.as_ref().and_then(|p| p.get("policy_kind")).and_then(|v| v.as_str());
+                    if kind == Some("best_constant") { "evaluation" } else { "tuning" }.to_string()
+                });
+            let candidates = m.metrics.get("candidates").copied();
+            Some(format!(
+                "`{}` {} candidates, {} transitions on the {set} episodes",
+                m.stage,
+                count(candidates),
+                count(Some(*n))
+            ))
+        })
+        .collect();
+    (!parts.is_empty()).then(|| {
+        format!(
+            "The hand-made baselines count no simulator transitions (no learner used them), but their grid searches \
+             ran the simulator: {}.",
+            parts.join("; ")
+        )
+    })
+}
+
 /// The study table, the sample-efficiency curve and the target checks.
 fn study(b: &mut Builder<'_>, task: Task) -> Result<(), ReportError> {
     let all = evals(b, task);
@@ -286,6 +325,9 @@ fn study(b: &mut Builder<'_>, task: Task) -> Result<(), ReportError> {
         ]);
     }
     b.table(&t);
+    if let Some(text) = search_cost(b, task) {
+        b.para(&text);
+    }
     b.para(&format!(
         "Seed 000 reports {} after one iteration, undisturbed (its Fig. {}).",
         match task {
@@ -554,5 +596,26 @@ mod tests {
         }
         let r = build(&worse, &Options::default()).unwrap();
         assert!(r.markdown.contains("intervals apart: **not met**"), "{}", r.markdown);
+        // the baselines' searches: named with their cost, the walking one not in the stepping section
+        let mut with_search = inputs.clone();
+        for (stage, task, kind, n) in
+            [("step_const", "stepping", "best_constant", 18_800.0), ("walk_const", "walking", "best_constant", 7.0)]
+        {
+            with_search.metrics.push(StageMetrics {
+                stage: stage.into(),
+                metrics: [("search_transitions".to_string(), n), ("candidates".to_string(), 47.0)].into(),
+                params: Some(serde_json::json!({"task": task, "policy_kind": kind})),
+            });
+        }
+        let r = build(&with_search, &Options::default()).unwrap();
+        assert!(
+            r.markdown.contains(
+                "their grid searches ran the simulator: `step_const` 47 candidates, 18800 transitions on the evaluation episodes."
+            ),
+            "{}",
+            r.markdown
+        );
+        let para = r.markdown.lines().find(|l| l.contains("grid searches")).unwrap();
+        assert!(!para.contains("walk_const"), "{para}");
     }
 }
