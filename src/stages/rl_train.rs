@@ -14,7 +14,8 @@
 //! (learner seeds 100–104, disturbed, tuning episodes, iteration 3): stepping
 //! keeps its defaults (average_last 0.5: 0.240° against 0.254° with 0);
 //! walking uses grid 5 and average_last 0.5 in the paper pipeline (0.165 m/s
-//! and 1 fall in 25 episodes, against 0.132 m/s and 11 falls with the
+//! and 1 fall in 25 episodes; rerun with exact JSON floats 0.172 m/s and
+//! none, against 0.132 m/s and 11, now 4, falls with the
 //! defaults grid 4, average_last 0), set as parameters there; the defaults
 //! here are unchanged, since the model-free learner shares them. `start`
 //! was compared the same way (stepping: the model constant is better at all
