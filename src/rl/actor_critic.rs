@@ -355,6 +355,20 @@ mod tests {
     }
 
     #[test]
+    fn start_u_is_optional_in_policy_files() {
+        // Files written before `start_u` existed still load, and an unset one is not written.
+        let p = AcParams::for_task(Task::Stepping);
+        let json = serde_json::to_value(&p).unwrap();
+        assert!(json.get("start_u").is_none(), "{json}");
+        let back: AcParams = serde_json::from_value(json).unwrap();
+        assert_eq!(back, p);
+        let set = AcParams { start_u: Some(-0.0375), ..p };
+        let json = serde_json::to_value(&set).unwrap();
+        assert_eq!(json["start_u"], -0.0375);
+        assert_eq!(serde_json::from_value::<AcParams>(json).unwrap(), set);
+    }
+
+    #[test]
     fn td0_constant_reward_cycle_converges_to_closed_form() {
         // A cycle over 5 states with r = 1 everywhere: V = 1/(1 − γ) exactly,
         // which an NGnet represents with all v_i equal (partition of unity).

@@ -5,12 +5,14 @@
 //!   task's action range (`u_step`), then a grid four times finer around
 //!   the best coarse value. Stepping: the smallest mean |θ_roll − θ_d|
 //!   among the actions that never fall; walking: the fastest action that
-//!   never falls. Searched by default on the `evaluation` episodes, i.e.
-//!   the best constant in hindsight on exactly the episodes it is reported
-//!   on: no constant action does better there, to the grid's resolution
-//!   (v2's 0.02 rad grid missed the better of stepping's two basins and
-//!   reported 0.327° at −0.09 rad instead of 0.215° at −0.0375 rad; the
-//!   GP model's fixed points showed the second basin) (the study's definition for
+//!   never falls. Searched by default on the `evaluation` episodes (the
+//!   first `episodes` of them; `policy_eval` reports 20), i.e. the best
+//!   constant in hindsight on the episodes it is reported on: no constant
+//!   action does better on the searched ones, to the grid's resolution
+//!   (v2's 0.02 rad grid missed the better of stepping's two basins: on the
+//!   10 searched episodes 0.327° at −0.09 rad against 0.215° at −0.0375 rad,
+//!   on the 20 reported 0.338° against 0.304°; the GP model's fixed points
+//!   showed the second basin) (the study's definition for
 //!   walking: "the fastest constant action that never falls in the
 //!   evaluation episodes").
 //! - `feedback`: a hand-designed linear law on the section state,
@@ -58,7 +60,7 @@ crate::stage_params! {
         /// First section of the score window (1-based).
         from: usize = 10, unit "section";
         /// Coarse step of the constant-action grid. The stepping landscape has two basins
-        /// (measured on the evaluation episodes: 0.327° at −0.09 rad, 0.215° at −0.0375 rad),
+        /// (on 10 evaluation episodes: 0.327° at −0.09 rad, 0.215° at −0.0375 rad),
         /// the better one only ~0.015 rad wide: a 0.02 step stepped over it.
         u_step: f64 = 0.005, unit "rad";
         /// feedback: offsets added to the best constant for u0.
@@ -102,6 +104,17 @@ fn better(task: Task, a: Score, b: Score) -> bool {
     match task {
         Task::Stepping => a.metric < b.metric,
         Task::Walking => a.metric > b.metric,
+    }
+}
+
+/// The episode set a search runs on when `episode_set` is unset: the best
+/// constant in hindsight on the evaluation episodes, the feedback gains on
+/// the tuning episodes (the report names it beside the search's cost).
+pub(crate) fn default_episode_set(kind: PolicyKind) -> &'static str {
+    if kind == PolicyKind::BestConstant {
+        "evaluation"
+    } else {
+        "tuning"
     }
 }
 
@@ -210,9 +223,7 @@ impl Stage for PolicySearch {
     }
     fn run(p: &PolicySearchParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         let task = p.task;
-        let set = p.episode_set.clone().unwrap_or_else(|| {
-            if p.policy_kind == PolicyKind::BestConstant { "evaluation" } else { "tuning" }.to_string()
-        });
+        let set = p.episode_set.clone().unwrap_or_else(|| default_episode_set(p.policy_kind).to_string());
         let mut search = Search {
             task,
             p,

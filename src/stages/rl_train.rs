@@ -56,7 +56,7 @@ crate::stage_params! {
         exit_reward: Option<f64> = None, unit "1";
         /// Return the actor weights averaged over this fraction of the last episodes (Polyak–Ruppert; 0 = the last iterate, as in the seed; default 0.5 stepping, 0 walking).
         average_last: Option<f64> = None, unit "1";
-        /// Where the actor starts without `init`: `zero` (u = 0, the nominal pattern, as in the seed) or `model_constant` (the constant action with the best mean return on the GP model, from a grid over the data's action range; no simulator transitions).
+        /// Where the actor starts without `init` (with `init` it continues from that policy): `zero` (u = 0, the nominal pattern, as in the seed) or `model_constant` (the constant action with the best mean return on the GP model, from a grid over the data's action range; no simulator transitions; u = 0 if no constant has a finite return).
         start: ActorStart = ActorStart::Zero, unit "";
         /// Seed of the learner's random streams (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
@@ -80,23 +80,26 @@ const START_GRID: usize = 31;
 const START_EPISODES: usize = 40;
 
 /// The constant action with the highest mean return on the model: every
-/// constant of an even grid over `u_range` runs the same episodes (start
-/// states and model noise from one seed: common random numbers), so the
-/// comparison is between actions, not draws. The actor-critic is a local
-/// method; started at u = 0 it settles in the nearest basin of the model,
-/// which need not be the best one.
+/// constant of an even grid over `u_range` runs the same episodes (episode e
+/// draws its start state and model noise from its own stream, so an episode
+/// that ends early does not shift the others: common random numbers), so
+/// the comparison is between actions, not draws. The actor-critic is a
+/// local method; started at u = 0 it settles in the nearest basin of the
+/// model, which need not be the best one. `None` when no constant has a
+/// finite mean return.
 pub(crate) fn best_model_constant(
     env: &ModelEnv,
     starts: &[Vec<f64>],
     u_range: (f64, f64),
     sections: usize,
     seed: u64,
-) -> f64 {
+) -> Option<f64> {
     use rand::{Rng, SeedableRng};
     let score = |u: f64| -> f64 {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut total = 0.0;
-        for _ in 0..START_EPISODES {
+        for e in 0..START_EPISODES {
+            let mut rng =
+                rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive_seed(seed, &format!("episode/{e}")));
             let mut x = starts[rng.random_range(0..starts.len())].clone();
             for _ in 0..sections {
                 let (xn, r, done) = env.step(&x, u, &mut rng);
@@ -112,9 +115,11 @@ pub(crate) fn best_model_constant(
     let grid: Vec<f64> =
         (0..START_GRID).map(|i| u_range.0 + (u_range.1 - u_range.0) * i as f64 / (START_GRID - 1) as f64).collect();
     let scores: Vec<f64> = grid.iter().map(|&u| score(u)).collect();
-    // The first best (NaN never wins), so ties resolve the same way every run.
-    let best = (0..grid.len()).fold(0, |b, i| if scores[i] > scores[b] || !(scores[b] == scores[b]) { i } else { b });
-    grid[best]
+    // The first best among the finite scores, so ties resolve the same way every run.
+    (0..grid.len())
+        .filter(|&i| scores[i].is_finite())
+        .reduce(|b, i| if scores[i] > scores[b] { i } else { b })
+        .map(|i| grid[i])
 }
 
 /// The actor-critic settings from a stage's parameters (shared with
@@ -220,13 +225,13 @@ pub(crate) fn train_on(
     let env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
     let ac = AcParams {
         start_u: match (init, p.start) {
-            (None, ActorStart::ModelConstant) => Some(best_model_constant(
+            (None, ActorStart::ModelConstant) => best_model_constant(
                 &env,
                 &data.starts,
                 (u_lo, u_hi),
                 p.sections,
                 crate::seed::derive_seed(seed, "start"),
-            )),
+            ),
             _ => None,
         },
         ..ac
@@ -248,7 +253,7 @@ pub(crate) fn curve_table(curve: &[EpisodeStat]) -> Table {
 
 impl Stage for RlTrain {
     const KIND: &'static str = "rl_train";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     const DOC: &'static str = "actor-critic (NGnet critic, TD(0), Gaussian policy, eligibility traces) on a GP transition model, warm-started from the previous iteration";
     type Params = RlTrainParams;
     fn inputs() -> Vec<InputDecl> {
@@ -348,11 +353,15 @@ mod tests {
         let range = (-0.15, 0.05);
         let env = ModelEnv::new(&m, Task::Stepping, vec![-1.0], vec![1.0], 0.0, range, -1.0).unwrap();
         let theta_d = SteppingConfig::default().theta_d;
-        let u = best_model_constant(&env, &[vec![theta_d]], range, 40, 3);
+        let u = best_model_constant(&env, &[vec![theta_d]], range, 40, 3).unwrap();
         let step = (range.1 - range.0) / (START_GRID - 1) as f64;
         assert!((u - theta_d / 4.0).abs() <= 0.5 * step + 1e-12, "chose {u}, closed form {}", theta_d / 4.0);
         // Started elsewhere, the same constant wins: over 40 sections the steady state outweighs the transient.
-        let u2 = best_model_constant(&env, &[vec![0.0], vec![-0.2]], range, 40, 3);
+        let u2 = best_model_constant(&env, &[vec![0.0], vec![-0.2]], range, 40, 3).unwrap();
         assert_eq!(u2, u);
+        // A model that predicts NaN gives no start (the actor then starts at u = 0).
+        let broken = LinearGaussian { a: vec![vec![f64::NAN, 2.0]], ..m.clone() };
+        let env = ModelEnv::new(&broken, Task::Stepping, vec![-1.0], vec![1.0], 0.0, range, -1.0).unwrap();
+        assert_eq!(best_model_constant(&env, &[vec![theta_d]], range, 40, 3), None);
     }
 }

@@ -254,16 +254,11 @@ fn search_cost(b: &Builder<'_>, task: Task) -> Option<String> {
         .filter(|m| m.params.as_ref().and_then(|p| p.get("task")).and_then(|t| t.as_str()) == Some(task.name()))
         .filter_map(|m| {
             let n = m.metrics.get("search_transitions")?;
-            let set = m
-                .params
-                .as_ref()
-                .and_then(|p| p.get("episode_set"))
-                .and_then(|v| v.as_str())
-                .map(str::to_string)
-                .unwrap_or_else(|| {
-                    let kind = m.params.as_ref().and_then(|p| p.get("policy_kind")).and_then(|v| v.as_str());
-                    if kind == Some("best_constant") { "evaluation" } else { "tuning" }.to_string()
-                });
+            let param = |k: &str| m.params.as_ref().and_then(|p| p.get(k)).cloned();
+            let set = param("episode_set").and_then(|v| v.as_str().map(str::to_string)).or_else(|| {
+                let kind = serde_json::from_value(param("policy_kind")?).ok()?;
+                Some(crate::stages::policy_search::default_episode_set(kind).to_string())
+            })?;
             let candidates = m.metrics.get("candidates").copied();
             Some(format!(
                 "`{}` {} candidates, {} transitions on the {set} episodes",
