@@ -18,8 +18,8 @@
 //! none, against 0.132 m/s and 11, now 4, falls with the
 //! defaults grid 4, average_last 0), set as parameters there; the defaults
 //! here are unchanged, since the model-free learner shares them. `start`
-//! was compared the same way (stepping: the model constant is better at all
-//! three iterations; walking: it falls, so the paper keeps u = 0 there).
+//! was compared the same way (stepping: the model constant has the lower
+//! mean at all three iterations; walking: it falls, so the paper keeps u = 0).
 
 use anyhow::Context;
 
