@@ -214,28 +214,22 @@ pub(crate) fn train_on(
         anyhow::bail!("column `{ACTION}` has no values inside the task's action range [{t_lo}, {t_hi}]");
     }
     let exit = p.exit_reward.unwrap_or(p.task.model_exit_reward());
+    let env = ModelEnv::new(model, p.task, lo.clone(), hi.clone(), p.margin, (u_lo, u_hi), exit)?;
+    let start_u = match (init, p.start) {
+        (None, ActorStart::ModelConstant) => {
+            best_model_constant(&env, &data.starts, (u_lo, u_hi), p.sections, crate::seed::derive_seed(seed, "start"))
+        }
+        _ => None,
+    };
     let ac = AcParams {
         episodes: p.episodes,
         sections: p.sections,
         seed,
         average_last: p.average_last.unwrap_or(p.task.default_average_last()),
+        start_u,
         ..ac_params(p.task, p.gamma, p.alpha, p.beta, p.sigma_max, p.grid)
     };
-    let net = NgNet::new(lo.clone(), hi.clone(), ac.grid);
-    let env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
-    let ac = AcParams {
-        start_u: match (init, p.start) {
-            (None, ActorStart::ModelConstant) => best_model_constant(
-                &env,
-                &data.starts,
-                (u_lo, u_hi),
-                p.sections,
-                crate::seed::derive_seed(seed, "start"),
-            ),
-            _ => None,
-        },
-        ..ac
-    };
+    let net = NgNet::new(lo, hi, ac.grid);
     let mut on = ModelStarts { env: &env, starts: &data.starts };
     let (policy, curve) = train(&mut on, net, init, &ac, None, tick)?;
     Ok((policy, curve, data.rows))

@@ -12,6 +12,18 @@ pub struct StageMetrics {
     pub params: Option<serde_json::Value>,
 }
 
+impl StageMetrics {
+    /// Parameter `key`, when the parameters are known and have it.
+    pub fn param(&self, key: &str) -> Option<&serde_json::Value> {
+        self.params.as_ref()?.get(key)
+    }
+
+    /// Parameter `key` when it is a string.
+    pub fn param_str(&self, key: &str) -> Option<&str> {
+        self.param(key)?.as_str()
+    }
+}
+
 /// A `gpc_train` predictions table.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Predictions {

@@ -13,7 +13,7 @@ use super::{Builder, MetricsKind, StageMetrics, Task};
 
 /// A `policy_eval` run on the tuning episodes.
 pub(super) fn is_tuning(m: &StageMetrics) -> bool {
-    m.params.as_ref().and_then(|p| p.get("episode_set")).and_then(|v| v.as_str()) == Some("tuning")
+    m.param_str("episode_set") == Some("tuning")
 }
 
 /// `walk_g4_a0_eval3@101` → `walk_g4_a0`.

@@ -60,12 +60,12 @@ fn evals(b: &Builder<'_>, task: Task) -> Vec<Eval> {
         .map(|m| {
             let get = |k: &str| m.metrics.get(k).copied();
             let iteration = get("iteration").unwrap_or(0.0).round() as i64;
-            let param = |k: &str| m.params.as_ref().and_then(|p| p.get(k)).cloned();
-            let kind = param("policy_kind")
-                .and_then(|v| v.as_str().map(str::to_string))
+            let kind = m
+                .param_str("policy_kind")
+                .map(str::to_string)
                 .unwrap_or_else(|| if iteration == 0 { "nominal" } else { "gp_model" }.to_string());
             let disturbed =
-                param("disturbed").and_then(|v| v.as_bool()).unwrap_or(get("disturbed").unwrap_or(0.0) > 0.5);
+                m.param("disturbed").and_then(|v| v.as_bool()).unwrap_or(get("disturbed").unwrap_or(0.0) > 0.5);
             Eval {
                 kind,
                 iteration,
@@ -251,13 +251,12 @@ fn search_cost(b: &Builder<'_>, task: Task) -> Option<String> {
         .inputs
         .metrics
         .iter()
-        .filter(|m| m.params.as_ref().and_then(|p| p.get("task")).and_then(|t| t.as_str()) == Some(task.name()))
+        .filter(|m| m.param_str("task") == Some(task.name()))
         .filter_map(|m| {
             let n = m.metrics.get("search_transitions")?;
-            let param = |k: &str| m.params.as_ref().and_then(|p| p.get(k)).cloned();
-            let set = param("episode_set").and_then(|v| v.as_str().map(str::to_string)).or_else(|| {
-                let kind = serde_json::from_value(param("policy_kind")?).ok()?;
-                Some(crate::stages::policy_search::default_episode_set(kind).to_string())
+            let set = m.param_str("episode_set").or_else(|| {
+                let kind = serde_json::from_value(m.param("policy_kind")?.clone()).ok()?;
+                Some(crate::stages::policy_search::default_episode_set(kind))
             })?;
             let candidates = m.metrics.get("candidates").copied();
             Some(format!(

@@ -149,7 +149,7 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
         .metrics_of(MetricsKind::Supervisor)
         .iter()
         .map(|m| {
-            let rule = m.params.as_ref().and_then(|p| p.get("rule")).and_then(|r| r.as_str()).unwrap_or("priority");
+            let rule = m.param_str("rule").unwrap_or("priority");
             format!("`{}`: `{rule}`", m.stage)
         })
         .collect();
@@ -257,7 +257,7 @@ fn limits(b: &mut Builder) {
         let mut controllers: Vec<&str> = m.keys().filter_map(|k| k.strip_prefix("success_rate_")).collect();
         controllers.sort_by_key(|c| controller_rank(c));
         let rules: Vec<&str> = m.keys().filter_map(|k| k.strip_prefix("rule_success_rate_")).collect();
-        let drove = cs.params.as_ref().and_then(|p| p.get("rule")).and_then(|r| r.as_str()).unwrap_or("priority");
+        let drove = cs.param_str("rule").unwrap_or("priority");
         b.para(&format!(
             "What limits the supervisor, per stair height (stage `{}`): the states at which the supervisor queried \
              its classifiers on training courses (not the evaluation courses), each labelled for every controller \
@@ -276,33 +276,31 @@ fn limits(b: &mut Builder) {
         header.push("some controller".into());
         header.extend(rules.iter().map(|r| format!("rule `{r}`{}", if *r == drove { " (drove)" } else { "" })));
         let mut t = MdTable::new(&header);
-        // (metric prefix, row label): the bands in order, then the states with no stair ahead
-        let mut groups: Vec<(String, String)> = Vec::new();
+        // (metric prefix, row label, perfect-choices metric): the bands in order, the states with no
+        // stair ahead, then all states (top-level keys, where perfect choices are the oracle's rate)
+        let mut groups: Vec<(String, String, &str)> = Vec::new();
         let mut k = 0;
         while m.contains_key(&format!("band{k}_rows")) {
             let g = |name: &str| m.get(&format!("band{k}_{name}")).copied();
             groups.push((
                 format!("band{k}_"),
                 format!("{}–{}", fixed(g("height_min_m"), 3), fixed(g("height_max_m"), 3)),
+                "any_success_rate",
             ));
             k += 1;
         }
         if m.contains_key("no_stair_rows") {
-            groups.push(("no_stair_".into(), "no stair ahead".into()));
+            groups.push(("no_stair_".into(), "no stair ahead".into(), "any_success_rate"));
         }
-        for (pre, label) in groups {
+        groups.push((String::new(), "all heights".into(), "oracle_success_rate"));
+        for (pre, label, any) in groups {
             let g = |name: &str| m.get(&format!("{pre}{name}")).copied();
             let mut row = vec![label, count(g("rows"))];
             row.extend(controllers.iter().map(|c| fixed(g(&format!("success_rate_{c}")), 3)));
-            row.push(fixed(g("any_success_rate"), 3));
+            row.push(fixed(g(any), 3));
             row.extend(rules.iter().map(|r| fixed(g(&format!("rule_success_rate_{r}")), 3)));
             t.push(row);
         }
-        let mut row = vec!["all heights".to_string(), count(m.get("rows").copied())];
-        row.extend(controllers.iter().map(|c| fixed(m.get(&format!("success_rate_{c}")).copied(), 3)));
-        row.push(fixed(m.get("oracle_success_rate").copied(), 3));
-        row.extend(rules.iter().map(|r| fixed(m.get(&format!("rule_success_rate_{r}")).copied(), 3)));
-        t.push(row);
         b.table(&t);
     }
 }
