@@ -21,11 +21,11 @@ use faer::Mat;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::ep::{ep_fit, ep_gradient, EpOptions};
+use super::ep::{ep_fit_in, ep_gradient_in, EpOptions};
 use super::kernel::{Inputs, Kernel};
-use super::laplace::{laplace_gradient_and_sensitivity, laplace_mode_in, laplace_predict_latent, NewtonOptions};
+use super::laplace::{laplace_gradient_and_sensitivity_in, laplace_mode_in, laplace_predict_latent, NewtonOptions};
 use super::likelihood::Likelihood;
-use super::linalg::{b_matrix, chol_in_place};
+use super::linalg::{b_matrix, chol_in_place, Scratch};
 use super::optimise::{minimize, OptOptions, StopReason};
 use super::regression::FitReport;
 use super::{restart_starts, GpError, HyperBounds, Standardizer};
@@ -125,9 +125,27 @@ fn evaluate(
     kernel: &Kernel,
     warm: &Warm,
     with_grad: bool,
-    spare: Option<Mat<f64>>,
+    scratch: &mut Scratch,
 ) -> Result<Eval, GpError> {
-    let k = kernel.gram(x);
+    let k = kernel.gram_in(x, scratch.gram.take());
+    let out = evaluate_on(cfg, x, y, kernel, &k, warm, with_grad, scratch);
+    scratch.gram = Some(k);
+    out
+}
+
+/// [`evaluate`] on the Gram matrix `k` of `kernel`.
+#[allow(clippy::too_many_arguments)]
+fn evaluate_on(
+    cfg: &GpcConfig,
+    x: &Inputs,
+    y: &[f64],
+    kernel: &Kernel,
+    k: &Mat<f64>,
+    warm: &Warm,
+    with_grad: bool,
+    scratch: &mut Scratch,
+) -> Result<Eval, GpError> {
+    let spare = scratch.factor.take();
     match cfg.method {
         Method::Laplace => {
             // Warm starts: the previous mode, and its first-order prediction at
@@ -149,9 +167,9 @@ fn evaluate(
                 cands.push(a.clone());
             }
             let refs: Vec<&[f64]> = cands.iter().map(|c| c.as_slice()).collect();
-            let p = laplace_mode_in(&k, y, cfg.likelihood, &refs, cfg.newton, spare)?;
+            let p = laplace_mode_in(k, y, cfg.likelihood, &refs, cfg.newton, spare)?;
             let (grad, da) = if with_grad {
-                let (g, da) = laplace_gradient_and_sensitivity(kernel, x, &k, &p);
+                let (g, da) = laplace_gradient_and_sensitivity_in(kernel, x, k, &p, scratch);
                 (Some(g), da)
             } else {
                 (None, Vec::new())
@@ -173,8 +191,12 @@ fn evaluate(
                 return Err(GpError::Invalid("ep supports the probit likelihood only (got logit)".into()));
             }
             let ws = if let Warm::Ep(t, n) = warm { Some((t.as_slice(), n.as_slice())) } else { None };
-            let p = ep_fit(&k, y, ws, cfg.ep)?;
-            let grad = with_grad.then(|| ep_gradient(kernel, x, &k, &p));
+            let mut p = ep_fit_in(k, y, ws, cfg.ep, spare.zip(scratch.l_inv.take()))?;
+            let grad = with_grad.then(|| ep_gradient_in(kernel, x, k, &p, scratch));
+            // The final sweep's L⁻¹ is the next evaluation's buffer.
+            if p.l_inv.nrows() == x.n {
+                scratch.l_inv = Some(std::mem::replace(&mut p.l_inv, Mat::new()));
+            }
             Ok(Eval {
                 lml: p.log_z,
                 grad,
@@ -221,20 +243,23 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         search_cfg.ep.site_tol = cfg.ep.site_tol.max(1e-6);
         let search_cfg = search_cfg;
         let mut best: Option<(f64, Vec<f64>, usize, StopReason, Warm)> = None;
+        // The n × n buffers every evaluation reuses (the previous factor of B among them).
+        let scratch = RefCell::new(Scratch::default());
         let (mut evaluations, mut iterations) = (0, 0);
         for (r, start) in restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed).into_iter().enumerate() {
             let warm = RefCell::new(Warm::None);
             let inner_cell = RefCell::new(0usize);
-            // The previous evaluation's n × n factor, refilled by the next one.
-            let spare = RefCell::new(None);
+            // Each restart begins cold: no previous factor (for large n it would precondition).
+            scratch.borrow_mut().factor = None;
             let obj = |theta: &[f64]| -> (f64, Vec<f64>) {
                 let k = Kernel { kind: cfg.kernel.kind, theta: theta.to_vec() };
                 let w = warm.borrow().clone();
-                match evaluate(&search_cfg, x, y, &k, &w, true, spare.take()) {
+                let result = evaluate(&search_cfg, x, y, &k, &w, true, &mut scratch.borrow_mut());
+                match result {
                     Ok(e) => {
                         *inner_cell.borrow_mut() += e.inner;
                         *warm.borrow_mut() = e.warm;
-                        *spare.borrow_mut() = Some(e.l);
+                        scratch.borrow_mut().factor = Some(e.l);
                         (-e.lml, e.grad.unwrap_or_default().iter().map(|g| -g).collect())
                     }
                     Err(_) => (f64::INFINITY, vec![f64::NAN; theta.len()]),
@@ -252,7 +277,7 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
             best.ok_or_else(|| GpError::NonFinite { what: "approximate marginal likelihood at every start".into() })?;
         (Kernel { kind: cfg.kernel.kind, theta }, FitReport { evaluations, iterations, stop, best_start }, warm)
     };
-    let e = evaluate(cfg, x, y, &kernel, &warm, false, None)?;
+    let e = evaluate(cfg, x, y, &kernel, &warm, false, &mut Scratch::default())?;
     inner += e.inner;
     Ok(GpcFit {
         kernel,

@@ -34,8 +34,8 @@ use faer::Mat;
 use super::kernel::{Inputs, Kernel};
 use super::laplace::posterior_variance_diag;
 use super::linalg::{
-    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast, inverse_from_chol_inverse, mat_t_vec, par,
-    solve_llt_vec,
+    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, inverse_from_chol_inverse_into, lower_buffer,
+    mat_t_vec, par, solve_llt_vec, take_square, Scratch,
 };
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
 use super::GpError;
@@ -102,14 +102,15 @@ fn marginals(
     let fresh = tau.iter().all(|t| *t == 0.0);
     let knu = mat_t_vec(k.as_ref(), nu);
     if fresh {
-        // Fresh sites: B = I, Σ = K, μ = Kν̃; no factorisation needed.
+        // Fresh sites: B = I, Σ = K, μ = Kν̃; no factorisation needed. L = I
+        // is left empty (log det I = 0 is the empty sum): [`ep_fit`] builds
+        // it only if these sites are its result.
         let sigma_diag: Vec<f64> = (0..n).map(|j| k[(j, j)]).collect();
-        let l = Mat::<f64>::identity(n, n);
-        return finish(y, tau, nu, l, Mat::new(), 0.0, sigma_diag, knu);
+        return finish(y, tau, nu, Mat::new(), Mat::new(), 0.0, sigma_diag, knu);
     }
     let (mut l, mut l_inv) = match spare {
-        Some((a, b)) if a.nrows() == n && b.nrows() == n => (a, b),
-        _ => (Mat::<f64>::zeros(n, n), Mat::<f64>::zeros(n, n)),
+        Some((a, b)) => (take_square(&mut Some(a), n), lower_buffer(Some(b), n)),
+        None => (Mat::<f64>::zeros(n, n), Mat::<f64>::zeros(n, n)),
     };
     let jitter = chol_b_in_place(&mut l, k, &sw, "ep B = I + S½KS½")?;
     // diag Σ from diag(B⁻¹) = squared column norms of L⁻¹ (one triangular
@@ -288,17 +289,31 @@ pub fn ep_fit(
     warm: Option<(&[f64], &[f64])>,
     opts: EpOptions,
 ) -> Result<EpPosterior, GpError> {
+    ep_fit_in(k, y, warm, opts, None)
+}
+
+/// [`ep_fit`] with `spare` n × n buffers for L and L⁻¹ (e.g. the previous
+/// evaluation's `l` and `l_inv`), so that no sweep allocates (same bits).
+pub fn ep_fit_in(
+    k: &Mat<f64>,
+    y: &[f64],
+    warm: Option<(&[f64], &[f64])>,
+    opts: EpOptions,
+    spare: Option<(Mat<f64>, Mat<f64>)>,
+) -> Result<EpPosterior, GpError> {
     let n = y.len();
     let mut tau = vec![0.0; n];
     let mut nu = vec![0.0; n];
     let mut m = marginals(k, y, &tau, &nu, None)?;
-    let mut spare = None;
+    let mut spare = spare;
     if let Some((wt, wn)) = warm {
-        if let Ok(mw) = marginals(k, y, wt, wn, None) {
+        if let Ok(mw) = marginals(k, y, wt, wn, spare.take()) {
             if mw.log_z > m.log_z {
                 tau = wt.to_vec();
                 nu = wn.to_vec();
                 m = mw;
+            } else {
+                spare = Some((mw.l, mw.l_inv));
             }
         }
     }
@@ -371,6 +386,10 @@ pub fn ep_fit(
         }
         prev_change = change;
     }
+    if m.l.nrows() != n {
+        // Still the fresh sites (no sweep was accepted): B = I.
+        m.l = Mat::<f64>::identity(n, n);
+    }
     let sqrt_tau: Vec<f64> = tau.iter().map(|t| t.max(0.0).sqrt()).collect();
     let knu = mat_t_vec(k.as_ref(), &nu);
     let mut c: Vec<f64> = (0..n).map(|i| sqrt_tau[i] * knu[i]).collect();
@@ -393,16 +412,32 @@ pub fn ep_fit(
 /// ∂ log Z_EP/∂θ (Alg. 5.2) at converged sites; `k` is the Gram matrix the
 /// sites were fitted with.
 pub fn ep_gradient(kernel: &Kernel, x: &Inputs, k: &Mat<f64>, post: &EpPosterior) -> Vec<f64> {
+    ep_gradient_in(kernel, x, k, post, &mut Scratch::default())
+}
+
+/// [`ep_gradient`] with its n × n buffer for R (and L⁻¹ when the posterior
+/// has none) taken from and given back to `scratch` (same bits).
+pub fn ep_gradient_in(
+    kernel: &Kernel,
+    x: &Inputs,
+    k: &Mat<f64>,
+    post: &EpPosterior,
+    scratch: &mut Scratch,
+) -> Vec<f64> {
     let n = x.n;
     let sw = &post.sqrt_tau;
-    let mut r =
-        if post.l_inv.nrows() == n { inverse_from_chol_inverse(&post.l_inv) } else { inverse_from_chol_fast(&post.l) };
+    let mut r = if post.l_inv.nrows() == n {
+        inverse_from_chol_inverse_into(&post.l_inv, take_square(&mut scratch.inverse, n))
+    } else {
+        inverse_from_chol_fast_in(&post.l, scratch)
+    };
     for j in 0..n {
         for i in 0..n {
             r[(i, j)] *= sw[i] * sw[j];
         }
     }
     let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.b]);
+    scratch.inverse = Some(r);
     (0..kernel.theta.len()).map(|j| 0.5 * dot(&post.b, &con.products[j][0]) - 0.5 * con.trace[j]).collect()
 }
 

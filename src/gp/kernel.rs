@@ -191,12 +191,19 @@ impl Kernel {
     /// exactly symmetric: (a − b)² = (b − a)²); each entry is computed
     /// independently, so the result does not depend on the thread count.
     pub fn gram(&self, x: &Inputs) -> Mat<f64> {
+        self.gram_in(x, None)
+    }
+
+    /// [`Kernel::gram`] written into `buf` when it is n × n (every entry is
+    /// overwritten: same bits), else into a new matrix.
+    pub fn gram_in(&self, x: &Inputs, buf: Option<Mat<f64>>) -> Mat<f64> {
         let n = x.n;
         let d = x.d;
         let xt = self.scaled_by_dim(x);
         let sf2 = self.signal_variance();
         let noise = self.noise_variance();
-        let mut k = Mat::<f64>::zeros(n, n);
+        let mut buf = buf;
+        let mut k = super::linalg::take_square(&mut buf, n);
         k.par_col_iter_mut().enumerate().for_each(|(j, col)| {
             let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
             let low = &mut col[j..];

@@ -24,7 +24,7 @@ use faer::Mat;
 use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
 use super::linalg::{
-    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast, mat_t_vec, par, solve_lower, solve_lower_t,
+    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, mat_t_vec, par, solve_lower, solve_lower_t, Scratch,
 };
 use super::GpError;
 
@@ -266,10 +266,22 @@ pub fn laplace_gradient_and_sensitivity(
     k: &Mat<f64>,
     post: &LaplacePosterior,
 ) -> (Vec<f64>, Vec<Vec<f64>>) {
+    laplace_gradient_and_sensitivity_in(kernel, x, k, post, &mut Scratch::default())
+}
+
+/// [`laplace_gradient_and_sensitivity`] with its n × n buffers (L⁻¹ and R)
+/// taken from and given back to `scratch` (same bits).
+pub fn laplace_gradient_and_sensitivity_in(
+    kernel: &Kernel,
+    x: &Inputs,
+    k: &Mat<f64>,
+    post: &LaplacePosterior,
+    scratch: &mut Scratch,
+) -> (Vec<f64>, Vec<Vec<f64>>) {
     let n = x.n;
     let sw = &post.sqrt_w;
     // R = W½ B⁻¹ W½ (B⁻¹'s diagonal first gives diag(K − CᵀC), see below).
-    let mut r = inverse_from_chol_fast(&post.l);
+    let mut r = inverse_from_chol_fast_in(&post.l, scratch);
     let binv_diag: Vec<f64> = (0..n).map(|i| r[(i, i)]).collect();
     let post_var = posterior_variance_diag(k, sw, &post.l, &binv_diag);
     for j in 0..n {
@@ -279,7 +291,7 @@ pub fn laplace_gradient_and_sensitivity(
     }
     let s2: Vec<f64> = (0..n).map(|j| 0.5 * post_var[j] * post.d3logp[j]).collect();
     let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.a, &post.dlogp]);
-    (0..kernel.theta.len())
+    let out = (0..kernel.theta.len())
         .map(|j| {
             let s1 = 0.5 * dot(&post.a, &con.products[j][0]) - 0.5 * con.trace[j];
             let b = &con.products[j][1];
@@ -289,7 +301,9 @@ pub fn laplace_gradient_and_sensitivity(
             let da: Vec<f64> = (0..n).map(|i| -sw[i] * sw[i] * s3[i]).collect();
             (s1 + dot(&s2, &s3), da)
         })
-        .unzip()
+        .unzip();
+    scratch.inverse = Some(r);
+    out
 }
 
 /// diag(K − CᵀC) = diag((K⁻¹ + W)⁻¹), C = L\(W½K), without the n³ solve:

@@ -197,13 +197,62 @@ pub fn inverse_from_chol(l: &Mat<f64>) -> Mat<f64> {
     out
 }
 
+/// The n × n buffers one hyperparameter search reuses from evaluation to
+/// evaluation. Each would otherwise be a fresh 8n²-byte allocation per
+/// evaluation, page-faulted in and zeroed (at n = 1000 the bench's page
+/// faults drop from 189k to 68k, a few per cent of the fit time). Any
+/// contents are fine: every user overwrites what it reads.
+#[derive(Debug, Default)]
+pub struct Scratch {
+    /// The previous evaluation's factor of B (the next one factors into it).
+    pub factor: Option<Mat<f64>>,
+    /// The Gram matrix (every entry is rewritten).
+    pub gram: Option<Mat<f64>>,
+    /// L⁻¹ of a Cholesky factor (see [`lower_buffer`]).
+    pub l_inv: Option<Mat<f64>>,
+    /// (L Lᵀ)⁻¹ or a scaled copy of it (zeroed before use).
+    pub inverse: Option<Mat<f64>>,
+}
+
+/// The buffer in `slot` if it is n × n, else a new zero matrix.
+pub fn take_square(slot: &mut Option<Mat<f64>>, n: usize) -> Mat<f64> {
+    match slot.take() {
+        Some(m) if m.nrows() == n && m.ncols() == n => m,
+        _ => Mat::<f64>::zeros(n, n),
+    }
+}
+
+/// A buffer for a lower triangular result (an n × n `m`, else a new zero
+/// matrix) with its strict upper triangle zeroed: whatever it held before,
+/// it then reads as the lower triangular matrix written into it.
+pub fn lower_buffer(m: Option<Mat<f64>>, n: usize) -> Mat<f64> {
+    match m {
+        Some(mut m) if m.nrows() == n && m.ncols() == n => {
+            for j in 1..n {
+                m.col_as_slice_mut(j)[..j].fill(0.0);
+            }
+            m
+        }
+        _ => Mat::<f64>::zeros(n, n),
+    }
+}
+
 /// (L Lᵀ)⁻¹ as [`inverse_from_chol`] (full storage), faster: faer's
 /// triangular inverse, then [`inverse_from_chol_inverse`].
 pub fn inverse_from_chol_fast(l: &Mat<f64>) -> Mat<f64> {
+    inverse_from_chol_fast_in(l, &mut Scratch::default())
+}
+
+/// [`inverse_from_chol_fast`] in `scratch`'s buffers (same bits): L⁻¹ is
+/// left in `scratch.l_inv`, the result is `scratch.inverse`'s buffer (give
+/// it back when done with it).
+pub fn inverse_from_chol_fast_in(l: &Mat<f64>, scratch: &mut Scratch) -> Mat<f64> {
     let n = l.nrows();
-    let mut l_inv = Mat::<f64>::zeros(n, n);
+    let mut l_inv = lower_buffer(scratch.l_inv.take(), n);
     faer::linalg::triangular_inverse::invert_lower_triangular(l_inv.as_mut(), l.as_ref(), par());
-    inverse_from_chol_inverse(&l_inv)
+    let out = inverse_from_chol_inverse_into(&l_inv, take_square(&mut scratch.inverse, n));
+    scratch.l_inv = Some(l_inv);
+    out
 }
 
 /// (L Lᵀ)⁻¹ = L⁻ᵀ L⁻¹ from an already computed L⁻¹ (lower triangular, strict
@@ -213,11 +262,18 @@ pub fn inverse_from_chol_fast(l: &Mat<f64>) -> Mat<f64> {
 /// columns span (the kernel of faer's own Cholesky update), which runs about
 /// twice as fast as faer's triangular × triangular product.
 pub fn inverse_from_chol_inverse(l_inv: &Mat<f64>) -> Mat<f64> {
+    let n = l_inv.nrows();
+    inverse_from_chol_inverse_into(l_inv, Mat::<f64>::zeros(n, n))
+}
+
+/// [`inverse_from_chol_inverse`] into the n × n buffer `out` (overwritten).
+pub fn inverse_from_chol_inverse_into(l_inv: &Mat<f64>, mut out: Mat<f64>) -> Mat<f64> {
     use faer::linalg::matmul::triangular::{matmul, BlockStructure};
     const NB: usize = 128;
     let n = l_inv.nrows();
+    assert!(out.nrows() == n && out.ncols() == n, "inverse buffer must be n × n");
     let p = par();
-    let mut out = Mat::<f64>::zeros(n, n);
+    out.fill(0.0);
     let mut r0 = 0;
     while r0 < n {
         let r1 = (r0 + NB).min(n);

@@ -205,3 +205,37 @@ fn laplace_logit_agrees_with_scikit_learn() {
         }
     }
 }
+
+#[test]
+fn reused_buffers_give_the_same_bits_whatever_they_held() {
+    use crate::gp::linalg::Scratch;
+    use faer::Mat;
+    let x = random_inputs(90, 3, 23);
+    let y = labels(&x);
+    let n = x.n;
+    let junk = || Mat::<f64>::from_fn(n, n, |i, j| ((i * 31 + j * 7) % 13) as f64 - 6.5);
+    let dirty = || Scratch { factor: Some(junk()), gram: Some(junk()), l_inv: Some(junk()), inverse: Some(junk()) };
+    let bits = |v: &[f64]| v.iter().map(|t| t.to_bits()).collect::<Vec<_>>();
+    let kern = Kernel::new(KernelKind::SeArd, 3, 0.9, 4.0, 0.0);
+    let k = kern.gram(&x);
+    let mbits = |m: &Mat<f64>| (0..n).flat_map(|j| bits(m.col_as_slice(j))).collect::<Vec<_>>();
+    assert_eq!(mbits(&kern.gram_in(&x, Some(junk()))), mbits(&k));
+    // Laplace gradient and mode sensitivities.
+    let p = laplace::laplace_mode(&k, &y, Likelihood::Logit, None, laplace::NewtonOptions::default()).unwrap();
+    let (g0, da0) = laplace::laplace_gradient_and_sensitivity(&kern, &x, &k, &p);
+    let (g1, da1) = laplace::laplace_gradient_and_sensitivity_in(&kern, &x, &k, &p, &mut dirty());
+    assert_eq!(bits(&g0), bits(&g1));
+    assert_eq!(da0, da1);
+    // EP sites, log Z and gradient, with junk L and L⁻¹ buffers and a junk R buffer.
+    let e0 = ep::ep_fit(&k, &y, None, ep::EpOptions::default()).unwrap();
+    let e1 = ep::ep_fit_in(&k, &y, None, ep::EpOptions::default(), Some((junk(), junk()))).unwrap();
+    assert_eq!(e0.log_z.to_bits(), e1.log_z.to_bits());
+    assert_eq!((bits(&e0.tau), bits(&e0.nu), mbits(&e0.l)), (bits(&e1.tau), bits(&e1.nu), mbits(&e1.l)));
+    let eg0 = ep::ep_gradient(&kern, &x, &k, &e0);
+    let eg1 = ep::ep_gradient_in(&kern, &x, &k, &e1, &mut dirty());
+    assert_eq!(bits(&eg0), bits(&eg1));
+    // A warm start at the fresh sites (not better than them) changes nothing either.
+    let zeros = vec![0.0; n];
+    let w = ep::ep_fit_in(&k, &y, Some((&zeros, &zeros)), ep::EpOptions::default(), Some((junk(), junk()))).unwrap();
+    assert_eq!(w.log_z.to_bits(), e0.log_z.to_bits());
+}
