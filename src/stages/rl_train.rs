@@ -19,7 +19,11 @@
 //! defaults grid 4, average_last 0), set as parameters there; the defaults
 //! here are unchanged, since the model-free learner shares them. `start`
 //! was compared the same way (stepping: the model constant has the lower
-//! mean at all three iterations; walking: it falls, so the paper keeps u = 0).
+//! mean at all three iterations; walking: it falls, so the paper keeps u = 0),
+//! and so were `episodes` and `beta` (stepping: 3000 episodes with β = 0.04
+//! give 0.208° at iteration 3 against 0.236° with the defaults, lower on each
+//! seed, so the paper's stepping learner uses them; walking: no setting beat
+//! its defaults without falls).
 
 use anyhow::Context;
 
