@@ -293,7 +293,8 @@ pub fn ep_fit(
 }
 
 /// [`ep_fit`] with `spare` n × n buffers for L and L⁻¹ (e.g. the previous
-/// evaluation's `l` and `l_inv`), so that no sweep allocates (same bits).
+/// evaluation's `l` and `l_inv`), which the sweeps refill instead of
+/// allocating their own (same bits).
 pub fn ep_fit_in(
     k: &Mat<f64>,
     y: &[f64],

@@ -139,7 +139,8 @@ pub fn b_matrix(k: &Mat<f64>, s: &[f64], extra: f64) -> Mat<f64> {
 
 /// Σ ln L_ii (half the log-determinant).
 pub fn half_log_det(l: &Mat<f64>) -> f64 {
-    (0..l.nrows()).map(|i| l[(i, i)].ln()).sum()
+    // From +0.0 (float `sum` starts at −0.0): an empty factor (EP's fresh sites, L = I) gives +0.0.
+    (0..l.nrows()).map(|i| l[(i, i)].ln()).fold(0.0, |s, v| s + v)
 }
 
 /// Solves L x = b in place (L lower, column-major: axpy with contiguous columns).
@@ -200,8 +201,10 @@ pub fn inverse_from_chol(l: &Mat<f64>) -> Mat<f64> {
 /// The n × n buffers one hyperparameter search reuses from evaluation to
 /// evaluation. Each would otherwise be a fresh 8n²-byte allocation per
 /// evaluation, page-faulted in and zeroed (at n = 1000 the bench's page
-/// faults drop from 189k to 68k, a few per cent of the fit time). Any
-/// contents are fine: every user overwrites what it reads.
+/// faults drop from 189k to 68k, a few per cent of the fit time). The
+/// contents of `gram`, `l_inv` and `inverse` do not matter (every user
+/// overwrites what it reads); `factor` is a real factor of a nearby B, which
+/// large-n Newton steps use as preconditioner.
 #[derive(Debug, Default)]
 pub struct Scratch {
     /// The previous evaluation's factor of B (the next one factors into it).

@@ -210,7 +210,7 @@ fn laplace_logit_agrees_with_scikit_learn() {
 fn reused_buffers_give_the_same_bits_whatever_they_held() {
     use crate::gp::linalg::Scratch;
     use faer::Mat;
-    let x = random_inputs(90, 3, 23);
+    let x = random_inputs(150, 3, 23); // n > 128: several row blocks in L⁻ᵀL⁻¹
     let y = labels(&x);
     let n = x.n;
     let junk = || Mat::<f64>::from_fn(n, n, |i, j| ((i * 31 + j * 7) % 13) as f64 - 6.5);
@@ -234,8 +234,8 @@ fn reused_buffers_give_the_same_bits_whatever_they_held() {
     let eg0 = ep::ep_gradient(&kern, &x, &k, &e0);
     let eg1 = ep::ep_gradient_in(&kern, &x, &k, &e1, &mut dirty());
     assert_eq!(bits(&eg0), bits(&eg1));
-    // A warm start at the fresh sites (not better than them) changes nothing either.
-    let zeros = vec![0.0; n];
-    let w = ep::ep_fit_in(&k, &y, Some((&zeros, &zeros)), ep::EpOptions::default(), Some((junk(), junk()))).unwrap();
-    assert_eq!(w.log_z.to_bits(), e0.log_z.to_bits());
+    // A warm start (accepted: the converged sites) factors into the junk buffers.
+    let w0 = ep::ep_fit(&k, &y, Some((&e0.tau, &e0.nu)), ep::EpOptions::default()).unwrap();
+    let w1 = ep::ep_fit_in(&k, &y, Some((&e0.tau, &e0.nu)), ep::EpOptions::default(), Some((junk(), junk()))).unwrap();
+    assert_eq!((w0.log_z.to_bits(), bits(&w0.b), mbits(&w0.l)), (w1.log_z.to_bits(), bits(&w1.b), mbits(&w1.l)));
 }
