@@ -6,6 +6,7 @@
 pub mod concat;
 pub mod course_states;
 pub mod disturbed;
+pub mod filter_rows;
 pub mod gait_tune;
 pub mod gpc_cv;
 pub mod gpc_eval;
@@ -48,6 +49,7 @@ fn all_kinds() -> Vec<Box<dyn DynStage>> {
         kind::<gpc_cv::GpcCv>(),
         kind::<gpc_eval::GpcEval>(),
         kind::<concat::Concat>(),
+        kind::<filter_rows::FilterRows>(),
         kind::<gpr_train::GprTrain>(),
         kind::<gpr_cv::GprCv>(),
         kind::<gpr_grid::GprGrid>(),
