@@ -21,6 +21,8 @@ crate::stage_params! {
     pub struct FilterRowsParams {
         /// A boolean column: the rows where it is true are left out.
         drop_where: String, unit "";
+        /// Not used by the filter: it lets `matrix = { seed = [...] }` give one instance per learner seed, beside the per-seed stages it reads from.
+        seed: u64 = 0, unit "";
     }
 }
 
