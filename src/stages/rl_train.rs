@@ -23,7 +23,9 @@
 //! and so were `episodes` and `beta` (stepping: 3000 episodes with β = 0.04
 //! give 0.208° at iteration 3 against 0.236° with the defaults, lower on each
 //! seed, so the paper's stepping learner uses them; walking: no setting beat
-//! its defaults without falls).
+//! its defaults without falls). For walking, the GP the actor learns on is
+//! fitted without the transitions that ended in a fall (`filter_rows`; 0.189
+//! against 0.172 m/s at iteration 3 on the tuning seeds, no falls either way).
 
 use anyhow::Context;
 
