@@ -1,8 +1,12 @@
 //! Learner settings compared on tuning seeds (`pipelines/tune_learning.toml`):
 //! every `policy_eval` of a learner on the `tuning` episodes, grouped by
 //! setting (the stage's family name without its `_eval<i>` suffix) and
-//! iteration, mean and 95 % t-interval over learner seeds. These runs are
-//! kept out of the learning section, which reports the `evaluation`
+//! iteration, mean and 95 % t-interval over learner seeds. Every setting
+//! runs the same learner seeds on the same episodes, so the last column
+//! compares each with the best one seed by seed: the mean paired difference
+//! at the last iteration and its t-interval, far narrower than the two
+//! settings' own intervals when the seeds' difficulty dominates. These runs
+//! are kept out of the learning section, which reports the `evaluation`
 //! episodes.
 
 use std::collections::BTreeMap;
@@ -14,6 +18,16 @@ use super::{Builder, MetricsKind, StageMetrics, Task};
 /// A `policy_eval` run on the tuning episodes.
 pub(super) fn is_tuning(m: &StageMetrics) -> bool {
     m.param_str("episode_set") == Some("tuning")
+}
+
+/// `walk_g4_a0_eval3@101` → `101` (the matrix value: the learner seed); `""` without one.
+fn seed_of(stage: &str) -> &str {
+    stage.split_once('@').map_or("", |(_, s)| s)
+}
+
+/// Per-seed differences a − b over the seeds both have (in `a`'s seed order).
+fn paired_differences(a: &[(String, f64)], b: &[(String, f64)]) -> Vec<f64> {
+    a.iter().filter_map(|(s, v)| b.iter().find(|(t, _)| t == s).map(|(_, w)| v - w)).collect()
 }
 
 /// `walk_g4_a0_eval3@101` → `walk_g4_a0`.
@@ -28,14 +42,16 @@ fn setting_of(stage: &str) -> String {
 pub(super) fn learner_settings(b: &mut Builder) {
     let mut any = false;
     for task in [Task::Stepping, Task::Walking] {
-        // setting → iteration → (metric per seed, falls per seed)
-        let mut by: BTreeMap<String, BTreeMap<i64, (Vec<f64>, Vec<f64>)>> = BTreeMap::new();
+        // setting → iteration → (metric per seed, falls per seed, (seed, metric))
+        type Runs = (Vec<f64>, Vec<f64>, Vec<(String, f64)>);
+        let mut by: BTreeMap<String, BTreeMap<i64, Runs>> = BTreeMap::new();
         for m in b.metrics_of(MetricsKind::PolicyEval(task)).into_iter().filter(|m| is_tuning(m)) {
             let Some(v) = m.metrics.get(task.metric()).copied() else { continue };
             let it = m.metrics.get("iteration").copied().unwrap_or(0.0).round() as i64;
             let e = by.entry(setting_of(&m.stage)).or_default().entry(it).or_default();
             e.0.push(v);
             e.1.push(m.metrics.get("falls").copied().unwrap_or(0.0));
+            e.2.push((seed_of(&m.stage).to_string(), v));
         }
         if by.is_empty() {
             continue;
@@ -46,7 +62,10 @@ pub(super) fn learner_settings(b: &mut Builder) {
                 "Candidate learner settings, each run on learner seeds disjoint from the reported ones and \
                  evaluated on the `tuning` episodes (disjoint from the `evaluation` episodes every reported \
                  policy faces). Mean over learner seeds [95 % t-interval]; falls are summed over seeds and \
-                 episodes. The setting is the stage name (see the pipeline file for its parameters).",
+                 episodes. The setting is the stage name (see the pipeline file for its parameters). \
+                 Δ vs best: the mean over learner seeds of (setting − best setting) at the last \
+                 iteration, seed by seed on the same episodes, with its 95 % t-interval; an interval \
+                 that excludes 0 separates the two on these seeds.",
             );
             any = true;
         }
@@ -60,28 +79,40 @@ pub(super) fn learner_settings(b: &mut Builder) {
         let mut header = vec![format!("{} setting", task.name()), "seeds".into()];
         header.extend(its.iter().map(|i| format!("iteration {i}")));
         header.push(format!("falls (iteration {last})"));
+        header.push(format!("Δ vs best (iteration {last}, paired)"));
         let mut t = MdTable::new(&header).labels(1);
         let lower_better = task == Task::Stepping;
         let best = by
             .iter()
-            .filter_map(|(s, m)| m.get(&last).map(|(v, _)| (s.clone(), mean_ci95(v).0)))
+            .filter_map(|(s, m)| m.get(&last).map(|(v, _, _)| (s.clone(), mean_ci95(v).0)))
             .filter(|(_, v)| v.is_finite())
             .min_by(|a, b| if lower_better { a.1.total_cmp(&b.1) } else { b.1.total_cmp(&a.1) })
             .map(|(s, _)| s);
+        let best_runs = best.as_ref().and_then(|b| by.get(b)).and_then(|m| m.get(&last)).map(|r| r.2.clone());
         for (s, m) in &by {
-            let seeds = m.values().map(|(v, _)| v.len()).max().unwrap_or(0);
+            let seeds = m.values().map(|(v, _, _)| v.len()).max().unwrap_or(0);
             let mark = if best.as_deref() == Some(s.as_str()) { " (best)" } else { "" };
             let mut row = vec![format!("`{s}`{mark}"), count(Some(seeds as f64))];
             for i in &its {
                 row.push(match m.get(i) {
-                    Some((v, _)) => {
+                    Some((v, _, _)) => {
                         let (mean, lo, hi) = mean_ci95(v);
                         with_interval(mean, Some(lo), Some(hi), 3)
                     }
                     None => fixed(None, 3),
                 });
             }
-            row.push(count(m.get(&last).map(|(_, f)| f.iter().sum())));
+            row.push(count(m.get(&last).map(|(_, f, _)| f.iter().sum())));
+            let diffs = match (m.get(&last), &best_runs) {
+                (Some(r), Some(b)) if best.as_deref() != Some(s.as_str()) => paired_differences(&r.2, b),
+                _ => Vec::new(),
+            };
+            row.push(if diffs.len() >= 2 {
+                let (mean, lo, hi) = mean_ci95(&diffs);
+                with_interval(mean, Some(lo), Some(hi), 3)
+            } else {
+                fixed(None, 3)
+            });
             t.push(row);
         }
         b.para(&format!("{}: {}.", task.name(), task.metric_label()));
@@ -118,9 +149,25 @@ mod tests {
         };
         let r = build(&inputs, &Options::default()).unwrap();
         let l = lines_of(&r.markdown);
-        assert!(l.contains(&"| `step_a0` | 2 | 0.500 [-0.771, 1.771] | 0.300 [0.300, 0.300] | 0 |"), "{}", r.markdown);
-        assert!(l.contains(&"| `step_a5` (best) | 2 | — | 0.200 [0.200, 0.200] | 0 |"), "{}", r.markdown);
+        assert!(
+            l.contains(&"| `step_a0` | 2 | 0.500 [-0.771, 1.771] | 0.300 [0.300, 0.300] | 0 | 0.100 [0.100, 0.100] |"),
+            "{}",
+            r.markdown
+        );
+        assert!(l.contains(&"| `step_a5` (best) | 2 | — | 0.200 [0.200, 0.200] | 0 | — |"), "{}", r.markdown);
         assert!(!r.markdown.contains("`step_eval`"));
+    }
+
+    #[test]
+    fn paired_differences_match_seeds_not_positions() {
+        // Seed 101 is hard for both settings: the paired differences are tight although the means' intervals overlap.
+        let a = vec![("100".to_string(), 0.30), ("101".to_string(), 0.61), ("102".to_string(), 0.20)];
+        let b = vec![("101".to_string(), 0.60), ("100".to_string(), 0.28), ("103".to_string(), 9.0)];
+        let d = paired_differences(&a, &b);
+        assert_eq!(d.len(), 2);
+        assert!((d[0] - 0.02).abs() < 1e-12 && (d[1] - 0.01).abs() < 1e-12, "{d:?}");
+        assert_eq!(seed_of("walk_nf_eval3@104"), "104");
+        assert_eq!(seed_of("walk_nf_eval3"), "");
     }
 
     #[test]
