@@ -191,7 +191,7 @@ fn evaluate_on(
                 return Err(GpError::Invalid("ep supports the probit likelihood only (got logit)".into()));
             }
             let ws = if let Warm::Ep(t, n) = warm { Some((t.as_slice(), n.as_slice())) } else { None };
-            let mut p = ep_fit_in(k, y, ws, cfg.ep, spare.zip(scratch.l_inv.take()))?;
+            let mut p = ep_fit_in(k, y, ws, cfg.ep, (spare, scratch.l_inv.take()))?;
             let grad = with_grad.then(|| ep_gradient_in(kernel, x, k, &p, scratch));
             // The final sweep's L⁻¹ is the next evaluation's buffer.
             if p.l_inv.nrows() == x.n {

@@ -35,7 +35,7 @@ use super::kernel::{Inputs, Kernel};
 use super::laplace::posterior_variance_diag;
 use super::linalg::{
     chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, inverse_from_chol_inverse_into, lower_buffer,
-    mat_t_vec, par, solve_llt_vec, take_square, Scratch,
+    mat_t_vec, par, solve_llt_vec, square_buffer, Scratch,
 };
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
 use super::GpError;
@@ -87,16 +87,13 @@ struct Marginals {
     log_z: f64,
 }
 
-/// Marginals for sites (τ̃, ν̃). `spare` are two n × n buffers from an
-/// earlier call to reuse for L and L⁻¹ (each sweep would otherwise allocate,
-/// and page-fault in, 2n² fresh values).
-fn marginals(
-    k: &Mat<f64>,
-    y: &[f64],
-    tau: &[f64],
-    nu: &[f64],
-    spare: Option<(Mat<f64>, Mat<f64>)>,
-) -> Result<Marginals, GpError> {
+/// Buffers for L and L⁻¹ that a call may refill (any contents; either may be
+/// missing): without them each sweep would allocate, and page-fault in, 2n²
+/// fresh values.
+type Spare = (Option<Mat<f64>>, Option<Mat<f64>>);
+
+/// Marginals for sites (τ̃, ν̃), factoring into the `spare` buffers.
+fn marginals(k: &Mat<f64>, y: &[f64], tau: &[f64], nu: &[f64], spare: Spare) -> Result<Marginals, GpError> {
     let n = y.len();
     let sw: Vec<f64> = tau.iter().map(|t| t.max(0.0).sqrt()).collect();
     let fresh = tau.iter().all(|t| *t == 0.0);
@@ -108,10 +105,7 @@ fn marginals(
         let sigma_diag: Vec<f64> = (0..n).map(|j| k[(j, j)]).collect();
         return finish(y, tau, nu, Mat::new(), Mat::new(), 0.0, sigma_diag, knu);
     }
-    let (mut l, mut l_inv) = match spare {
-        Some((a, b)) => (take_square(&mut Some(a), n), lower_buffer(Some(b), n)),
-        None => (Mat::<f64>::zeros(n, n), Mat::<f64>::zeros(n, n)),
-    };
+    let (mut l, mut l_inv) = (square_buffer(spare.0, n), lower_buffer(spare.1, n));
     let jitter = chol_b_in_place(&mut l, k, &sw, "ep B = I + S½KS½")?;
     // diag Σ from diag(B⁻¹) = squared column norms of L⁻¹ (one triangular
     // inverse, n³/3), with exact column solves where that is imprecise.
@@ -289,10 +283,10 @@ pub fn ep_fit(
     warm: Option<(&[f64], &[f64])>,
     opts: EpOptions,
 ) -> Result<EpPosterior, GpError> {
-    ep_fit_in(k, y, warm, opts, None)
+    ep_fit_in(k, y, warm, opts, (None, None))
 }
 
-/// [`ep_fit`] with `spare` n × n buffers for L and L⁻¹ (e.g. the previous
+/// [`ep_fit`] with `spare` buffers for L and L⁻¹ (e.g. the previous
 /// evaluation's `l` and `l_inv`), which the sweeps refill instead of
 /// allocating their own (same bits).
 pub fn ep_fit_in(
@@ -300,21 +294,20 @@ pub fn ep_fit_in(
     y: &[f64],
     warm: Option<(&[f64], &[f64])>,
     opts: EpOptions,
-    spare: Option<(Mat<f64>, Mat<f64>)>,
+    mut spare: Spare,
 ) -> Result<EpPosterior, GpError> {
     let n = y.len();
     let mut tau = vec![0.0; n];
     let mut nu = vec![0.0; n];
-    let mut m = marginals(k, y, &tau, &nu, None)?;
-    let mut spare = spare;
+    let mut m = marginals(k, y, &tau, &nu, (None, None))?;
     if let Some((wt, wn)) = warm {
-        if let Ok(mw) = marginals(k, y, wt, wn, spare.take()) {
+        if let Ok(mw) = marginals(k, y, wt, wn, std::mem::take(&mut spare)) {
             if mw.log_z > m.log_z {
                 tau = wt.to_vec();
                 nu = wn.to_vec();
                 m = mw;
             } else {
-                spare = Some((mw.l, mw.l_inv));
+                spare = (Some(mw.l), Some(mw.l_inv));
             }
         }
     }
@@ -344,7 +337,7 @@ pub fn ep_fit_in(
                 let (ta, na) = xa.split_at(n);
                 // Extrapolation may push a site just below zero: such a site is clamped at zero.
                 let ta: Vec<f64> = ta.iter().map(|t| t.max(0.0)).collect();
-                if let Ok(mn) = marginals(k, y, &ta, na, spare.take()) {
+                if let Ok(mn) = marginals(k, y, &ta, na, std::mem::take(&mut spare)) {
                     next = Some((ta, na.to_vec(), mn));
                 }
             }
@@ -353,7 +346,7 @@ pub fn ep_fit_in(
             if tried {
                 accel.reset();
             }
-            if let Ok(mn) = marginals(k, y, &new_tau, &new_nu, spare.take()) {
+            if let Ok(mn) = marginals(k, y, &new_tau, &new_nu, std::mem::take(&mut spare)) {
                 next = Some((new_tau, new_nu, mn));
             }
         }
@@ -368,7 +361,7 @@ pub fn ep_fit_in(
         tau = t_next;
         nu = n_next;
         let old = std::mem::replace(&mut m, mn);
-        spare = Some((old.l, old.l_inv));
+        spare = (Some(old.l), Some(old.l_inv));
         // Distance to the fixed point, not the last step: under linear
         // convergence at rate r the sites are ≈ change·r/(1−r) from it, which
         // is far more than `change` when EP crawls (r → 1, separable data).
@@ -428,7 +421,7 @@ pub fn ep_gradient_in(
     let n = x.n;
     let sw = &post.sqrt_tau;
     let mut r = if post.l_inv.nrows() == n {
-        inverse_from_chol_inverse_into(&post.l_inv, take_square(&mut scratch.inverse, n))
+        inverse_from_chol_inverse_into(&post.l_inv, square_buffer(scratch.inverse.take(), n))
     } else {
         inverse_from_chol_fast_in(&post.l, scratch)
     };

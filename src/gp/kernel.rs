@@ -202,8 +202,7 @@ impl Kernel {
         let xt = self.scaled_by_dim(x);
         let sf2 = self.signal_variance();
         let noise = self.noise_variance();
-        let mut buf = buf;
-        let mut k = super::linalg::take_square(&mut buf, n);
+        let mut k = super::linalg::square_buffer(buf, n);
         k.par_col_iter_mut().enumerate().for_each(|(j, col)| {
             let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
             let low = &mut col[j..];

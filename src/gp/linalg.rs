@@ -217,9 +217,9 @@ pub struct Scratch {
     pub inverse: Option<Mat<f64>>,
 }
 
-/// The buffer in `slot` if it is n × n, else a new zero matrix.
-pub fn take_square(slot: &mut Option<Mat<f64>>, n: usize) -> Mat<f64> {
-    match slot.take() {
+/// `m` if it is an n × n matrix (contents as they are), else a new zero matrix.
+pub fn square_buffer(m: Option<Mat<f64>>, n: usize) -> Mat<f64> {
+    match m {
         Some(m) if m.nrows() == n && m.ncols() == n => m,
         _ => Mat::<f64>::zeros(n, n),
     }
@@ -253,7 +253,7 @@ pub fn inverse_from_chol_fast_in(l: &Mat<f64>, scratch: &mut Scratch) -> Mat<f64
     let n = l.nrows();
     let mut l_inv = lower_buffer(scratch.l_inv.take(), n);
     faer::linalg::triangular_inverse::invert_lower_triangular(l_inv.as_mut(), l.as_ref(), par());
-    let out = inverse_from_chol_inverse_into(&l_inv, take_square(&mut scratch.inverse, n));
+    let out = inverse_from_chol_inverse_into(&l_inv, square_buffer(scratch.inverse.take(), n));
     scratch.l_inv = Some(l_inv);
     out
 }

@@ -228,7 +228,7 @@ fn reused_buffers_give_the_same_bits_whatever_they_held() {
     assert_eq!(da0, da1);
     // EP sites, log Z and gradient, with junk L and L⁻¹ buffers and a junk R buffer.
     let e0 = ep::ep_fit(&k, &y, None, ep::EpOptions::default()).unwrap();
-    let e1 = ep::ep_fit_in(&k, &y, None, ep::EpOptions::default(), Some((junk(), junk()))).unwrap();
+    let e1 = ep::ep_fit_in(&k, &y, None, ep::EpOptions::default(), (Some(junk()), Some(junk()))).unwrap();
     assert_eq!(e0.log_z.to_bits(), e1.log_z.to_bits());
     assert_eq!((bits(&e0.tau), bits(&e0.nu), mbits(&e0.l)), (bits(&e1.tau), bits(&e1.nu), mbits(&e1.l)));
     let eg0 = ep::ep_gradient(&kern, &x, &k, &e0);
@@ -236,6 +236,7 @@ fn reused_buffers_give_the_same_bits_whatever_they_held() {
     assert_eq!(bits(&eg0), bits(&eg1));
     // A warm start (accepted: the converged sites) factors into the junk buffers.
     let w0 = ep::ep_fit(&k, &y, Some((&e0.tau, &e0.nu)), ep::EpOptions::default()).unwrap();
-    let w1 = ep::ep_fit_in(&k, &y, Some((&e0.tau, &e0.nu)), ep::EpOptions::default(), Some((junk(), junk()))).unwrap();
+    let w1 =
+        ep::ep_fit_in(&k, &y, Some((&e0.tau, &e0.nu)), ep::EpOptions::default(), (Some(junk()), Some(junk()))).unwrap();
     assert_eq!((w0.log_z.to_bits(), bits(&w0.b), mbits(&w0.l)), (w1.log_z.to_bits(), bits(&w1.b), mbits(&w1.l)));
 }

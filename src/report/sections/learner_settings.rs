@@ -25,9 +25,20 @@ fn seed_of(stage: &str) -> &str {
     stage.split_once('@').map_or("", |(_, s)| s)
 }
 
-/// Per-seed differences a − b over the seeds both have (in `a`'s seed order).
-fn paired_differences(a: &[(String, f64)], b: &[(String, f64)]) -> Vec<f64> {
-    a.iter().filter_map(|(s, v)| b.iter().find(|(t, _)| t == s).map(|(_, w)| v - w)).collect()
+/// One learner seed's evaluation of a setting at one iteration.
+struct Run {
+    seed: String,
+    value: f64,
+    falls: f64,
+}
+
+fn values(runs: &[Run]) -> Vec<f64> {
+    runs.iter().map(|r| r.value).collect()
+}
+
+/// Per-seed differences a − b over the seeds both have (in `a`'s order).
+fn paired_differences(a: &[Run], b: &[Run]) -> Vec<f64> {
+    a.iter().filter_map(|r| b.iter().find(|o| o.seed == r.seed).map(|o| r.value - o.value)).collect()
 }
 
 /// `walk_g4_a0_eval3@101` → `walk_g4_a0`.
@@ -42,16 +53,14 @@ fn setting_of(stage: &str) -> String {
 pub(super) fn learner_settings(b: &mut Builder) {
     let mut any = false;
     for task in [Task::Stepping, Task::Walking] {
-        // setting → iteration → (metric per seed, falls per seed, (seed, metric))
-        type Runs = (Vec<f64>, Vec<f64>, Vec<(String, f64)>);
-        let mut by: BTreeMap<String, BTreeMap<i64, Runs>> = BTreeMap::new();
+        // setting → iteration → one run per learner seed
+        let mut by: BTreeMap<String, BTreeMap<i64, Vec<Run>>> = BTreeMap::new();
         for m in b.metrics_of(MetricsKind::PolicyEval(task)).into_iter().filter(|m| is_tuning(m)) {
             let Some(v) = m.metrics.get(task.metric()).copied() else { continue };
             let it = m.metrics.get("iteration").copied().unwrap_or(0.0).round() as i64;
-            let e = by.entry(setting_of(&m.stage)).or_default().entry(it).or_default();
-            e.0.push(v);
-            e.1.push(m.metrics.get("falls").copied().unwrap_or(0.0));
-            e.2.push((seed_of(&m.stage).to_string(), v));
+            let falls = m.metrics.get("falls").copied().unwrap_or(0.0);
+            let runs = by.entry(setting_of(&m.stage)).or_default().entry(it).or_default();
+            runs.push(Run { seed: seed_of(&m.stage).to_string(), value: v, falls });
         }
         if by.is_empty() {
             continue;
@@ -84,27 +93,27 @@ pub(super) fn learner_settings(b: &mut Builder) {
         let lower_better = task == Task::Stepping;
         let best = by
             .iter()
-            .filter_map(|(s, m)| m.get(&last).map(|(v, _, _)| (s.clone(), mean_ci95(v).0)))
+            .filter_map(|(s, m)| m.get(&last).map(|runs| (s.clone(), mean_ci95(&values(runs)).0)))
             .filter(|(_, v)| v.is_finite())
             .min_by(|a, b| if lower_better { a.1.total_cmp(&b.1) } else { b.1.total_cmp(&a.1) })
             .map(|(s, _)| s);
-        let best_runs = best.as_ref().and_then(|b| by.get(b)).and_then(|m| m.get(&last)).map(|r| r.2.clone());
+        let best_runs = best.as_ref().and_then(|b| by.get(b)).and_then(|m| m.get(&last));
         for (s, m) in &by {
-            let seeds = m.values().map(|(v, _, _)| v.len()).max().unwrap_or(0);
+            let seeds = m.values().map(Vec::len).max().unwrap_or(0);
             let mark = if best.as_deref() == Some(s.as_str()) { " (best)" } else { "" };
             let mut row = vec![format!("`{s}`{mark}"), count(Some(seeds as f64))];
             for i in &its {
                 row.push(match m.get(i) {
-                    Some((v, _, _)) => {
-                        let (mean, lo, hi) = mean_ci95(v);
+                    Some(runs) => {
+                        let (mean, lo, hi) = mean_ci95(&values(runs));
                         with_interval(mean, Some(lo), Some(hi), 3)
                     }
                     None => fixed(None, 3),
                 });
             }
-            row.push(count(m.get(&last).map(|(_, f, _)| f.iter().sum())));
-            let diffs = match (m.get(&last), &best_runs) {
-                (Some(r), Some(b)) if best.as_deref() != Some(s.as_str()) => paired_differences(&r.2, b),
+            row.push(count(m.get(&last).map(|runs| runs.iter().map(|r| r.falls).sum())));
+            let diffs = match (m.get(&last), best_runs) {
+                (Some(r), Some(b)) if best.as_deref() != Some(s.as_str()) => paired_differences(r, b),
                 _ => Vec::new(),
             };
             row.push(if diffs.len() >= 2 {
@@ -161,8 +170,9 @@ mod tests {
     #[test]
     fn paired_differences_match_seeds_not_positions() {
         // Seed 101 is hard for both settings: the paired differences are tight although the means' intervals overlap.
-        let a = vec![("100".to_string(), 0.30), ("101".to_string(), 0.61), ("102".to_string(), 0.20)];
-        let b = vec![("101".to_string(), 0.60), ("100".to_string(), 0.28), ("103".to_string(), 9.0)];
+        let run = |seed: &str, value: f64| Run { seed: seed.to_string(), value, falls: 0.0 };
+        let a = vec![run("100", 0.30), run("101", 0.61), run("102", 0.20)];
+        let b = vec![run("101", 0.60), run("100", 0.28), run("103", 9.0)];
         let d = paired_differences(&a, &b);
         assert_eq!(d.len(), 2);
         assert!((d[0] - 0.02).abs() < 1e-12 && (d[1] - 0.01).abs() < 1e-12, "{d:?}");
