@@ -17,7 +17,7 @@ fn actor_critic_learns_the_closed_form_action_on_a_linear_model() {
     let mut p = AcParams::for_task(Task::Stepping);
     p.seed = 3;
     let (lo, hi) = state_box(&starts);
-    let mut on = ModelStarts { env: &env, starts: &starts };
+    let mut on = ModelStarts::new(&env, &starts);
     let (policy, curve) = train(&mut on, NgNet::new(lo, hi, p.grid), None, &p, None, |_| {}).unwrap();
     let first: f64 = curve[..100].iter().map(|e| e.ret).sum::<f64>() / 100.0;
     let last: f64 = curve[curve.len() - 100..].iter().map(|e| e.ret).sum::<f64>() / 100.0;
@@ -79,7 +79,7 @@ fn warm_start_continues_where_the_previous_iteration_ended() {
     p.average_last = 0.0;
     let (lo, hi) = state_box(&starts);
     let net = NgNet::new(lo.clone(), hi.clone(), p.grid);
-    let mut on = ModelStarts { env: &env, starts: &starts };
+    let mut on = ModelStarts::new(&env, &starts);
     let (first, c1) = train(&mut on, net.clone(), None, &p, None, |_| {}).unwrap();
     p.seed = 1;
     let (_, cold) = train(&mut on, net.clone(), None, &p, None, |_| {}).unwrap();

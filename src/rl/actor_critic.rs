@@ -12,6 +12,12 @@
 //!    sample is clamped, the gradient vanishes, and it stayed at 0.02 m/s).
 //! 5. Optionally (`average_last`, not in the seed) the returned actor is the
 //!    Polyak–Ruppert average of the weights over the last episodes.
+//! 6. Optionally (`linear`, not in the seed) the actor's mean has a linear
+//!    term w_linᵀz(x) beside the NGnet ([`GaussianPolicy`]), learned by the
+//!    same rule (its own trace), each gain projected onto ±half the width
+//!    of the action range (a larger gain saturates the action inside the
+//!    box; without the bound two stepping runs on tuning seeds drove gains
+//!    to ±3–7 and diverged).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -45,6 +51,9 @@ pub struct AcParams {
     /// equal to it: a constant policy); `None` = 0, the nominal pattern.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start_u: Option<f64>,
+    /// The actor's mean gets a linear term in the state (see [`GaussianPolicy`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub linear: bool,
 }
 
 impl AcParams {
@@ -69,6 +78,7 @@ impl AcParams {
             seed: 0,
             average_last: task.default_average_last(),
             start_u: None,
+            linear: false,
         }
     }
 }
@@ -97,8 +107,8 @@ impl PolicyFile {
 
     /// The deterministic action: clamp(μ(x)), x a full task state.
     pub fn mean_action(&self, task_state: &[f64]) -> f64 {
-        let b = self.net.basis(&self.select(task_state));
-        self.policy.mean(&b).clamp(self.u_range.0, self.u_range.1)
+        let x = self.select(task_state);
+        self.policy.mean(&self.net.basis(&x), &self.net.normalised(&x)).clamp(self.u_range.0, self.u_range.1)
     }
 
     pub fn sigma(&self, task_state: &[f64]) -> f64 {
@@ -121,6 +131,13 @@ impl PolicyFile {
                 self.policy.w_mu.len(),
                 self.policy.w_sigma.len(),
                 self.critic.len()
+            )));
+        }
+        let lin = self.policy.w_lin.len();
+        if lin != 0 && lin != self.net.dims() {
+            return Err(RlError::Policy(format!(
+                "w_lin has {lin} gains, expected 0 or one per state dimension ({})",
+                self.net.dims()
             )));
         }
         let known = self.task.state_names();
@@ -173,10 +190,19 @@ pub trait TrainEnv {
     fn step(&mut self, x: &[f64], u: f64, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64, bool);
 }
 
-/// A model environment with episodes starting from rows of `starts` (policy-state order), drawn uniformly.
+/// A model environment with episodes starting from rows of `starts` (policy-state order), drawn
+/// uniformly; each episode draws its own offsets when the env has them ([`ModelEnv::draw_offsets`]).
 pub struct ModelStarts<'a, 'm> {
     pub env: &'a ModelEnv<'m>,
     pub starts: &'a [Vec<f64>],
+    /// The current episode's offsets.
+    pub offsets: Vec<f64>,
+}
+
+impl<'a, 'm> ModelStarts<'a, 'm> {
+    pub fn new(env: &'a ModelEnv<'m>, starts: &'a [Vec<f64>]) -> Self {
+        Self { env, starts, offsets: Vec::new() }
+    }
 }
 
 impl TrainEnv for ModelStarts<'_, '_> {
@@ -190,10 +216,12 @@ impl TrainEnv for ModelStarts<'_, '_> {
         self.env.u_range
     }
     fn reset(&mut self, _: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
-        self.starts[rng.random_range(0..self.starts.len())].clone()
+        let x = self.starts[rng.random_range(0..self.starts.len())].clone();
+        self.offsets = self.env.draw_offsets(rng);
+        x
     }
     fn step(&mut self, x: &[f64], u: f64, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64, bool) {
-        self.env.step(x, u, rng)
+        self.env.step_in_episode(x, u, &self.offsets, rng)
     }
 }
 
@@ -225,9 +253,10 @@ pub fn train(
         return Err(RlError::Starts(format!("ngnet has {} dimensions, the state {}", net.dims(), names.len())));
     }
     let n = net.len();
+    let dims = if p.linear { net.dims() } else { 0 };
     let (mut v, mut pol) = match init {
         None => {
-            let mut pol = GaussianPolicy::new(n, p.sigma_max);
+            let mut pol = GaussianPolicy::new(n, dims, p.sigma_max);
             if let Some(u) = p.start_u {
                 pol.w_mu.fill(u);
             }
@@ -244,20 +273,33 @@ pub fn train(
                 )));
             }
             let carry = |w: &[f64]| if prev.net == net { w.to_vec() } else { net.fit(|x| prev.net.eval(w, x)) };
-            let pol = GaussianPolicy {
-                w_mu: carry(&prev.policy.w_mu),
-                w_sigma: carry(&prev.policy.w_sigma),
-                sigma_max: p.sigma_max,
+            // Linear gains keep their value in state units (z is rescaled to the new box);
+            // the NGnet takes up whatever of the previous mean they do not give.
+            let w_lin: Vec<f64> = match (dims, prev.policy.w_lin.is_empty()) {
+                (0, _) => Vec::new(),
+                (_, true) => vec![0.0; dims],
+                _ => (0..dims)
+                    .map(|d| prev.policy.w_lin[d] * (net.hi[d] - net.lo[d]) / (prev.net.hi[d] - prev.net.lo[d]))
+                    .collect(),
             };
+            let w_mu = if prev.net == net && w_lin == prev.policy.w_lin {
+                prev.policy.w_mu.clone()
+            } else {
+                net.fit(|x| {
+                    prev.policy.mean(&prev.net.basis(x), &prev.net.normalised(x)) - dot(&w_lin, &net.normalised(x))
+                })
+            };
+            let pol = GaussianPolicy { w_mu, w_sigma: carry(&prev.policy.w_sigma), w_lin, sigma_max: p.sigma_max };
             (carry(&prev.critic), pol)
         }
     };
     let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
     let u_range = env.u_range();
     let (mu_lo, mu_hi) = (u_range.0 - p.sigma_max, u_range.1 + p.sigma_max);
+    let lin_max = 0.5 * (u_range.1 - u_range.0);
     let mut curve = Vec::with_capacity(p.episodes);
     let avg_from = p.episodes - ((p.average_last.clamp(0.0, 1.0) * p.episodes as f64).round() as usize).min(p.episodes);
-    let (mut avg_mu, mut avg_sigma, mut n_avg) = (vec![0.0; n], vec![0.0; n], 0usize);
+    let (mut avg_mu, mut avg_sigma, mut avg_lin, mut n_avg) = (vec![0.0; n], vec![0.0; n], vec![0.0; dims], 0usize);
     let mut transitions = 0u64;
     for ep in 0..p.episodes {
         if max_transitions.is_some_and(|m| transitions >= m) {
@@ -266,21 +308,25 @@ pub fn train(
         let mut x = env.reset(ep, &mut rng);
         let mut e_mu = vec![0.0; n];
         let mut e_sigma = vec![0.0; n];
+        let mut e_lin = vec![0.0; dims];
         let (mut ret, mut disc, mut g, mut td_sum) = (0.0, 0.0, 1.0, 0.0);
         let mut k = 0;
         let mut terminated = false;
         while k < p.sections && !max_transitions.is_some_and(|m| transitions >= m) {
-            let b = net.basis(&x);
-            let (mu, sigma) = (pol.mean(&b), pol.sigma(&b));
+            let (b, z) = (net.basis(&x), net.normalised(&x));
+            let (mu, sigma) = (pol.mean(&b, &z), pol.sigma(&b));
             let eps: f64 = StandardNormal.sample(&mut rng);
             let u = mu + sigma * eps;
             let (x_next, r, done) = env.step(&x, u, &mut rng);
             transitions += 1;
             let b_next = if done { None } else { Some(net.basis(&x_next)) };
-            let (g_mu, g_sigma) = pol.score(&b, u);
+            let score = pol.score(&b, &z, u);
             for i in 0..n {
-                e_mu[i] = p.gamma * e_mu[i] + g_mu[i];
-                e_sigma[i] = p.gamma * e_sigma[i] + g_sigma[i];
+                e_mu[i] = p.gamma * e_mu[i] + score.mu[i];
+                e_sigma[i] = p.gamma * e_sigma[i] + score.sigma[i];
+            }
+            for d in 0..dims {
+                e_lin[d] = p.gamma * e_lin[d] + score.lin[d];
             }
             let delta = td0_update(&mut v, &b, r, b_next.as_deref(), p.gamma, p.alpha);
             for i in 0..n {
@@ -289,6 +335,9 @@ pub fn train(
                 // clamp that no sample reaches the range and the gradient vanishes.
                 pol.w_mu[i] = (pol.w_mu[i] + p.beta * delta * e_mu[i]).clamp(mu_lo, mu_hi);
                 pol.w_sigma[i] += p.beta * delta * e_sigma[i];
+            }
+            for d in 0..dims {
+                pol.w_lin[d] = (pol.w_lin[d] + p.beta * delta * e_lin[d]).clamp(-lin_max, lin_max);
             }
             ret += r;
             disc += g * r;
@@ -316,12 +365,16 @@ pub fn train(
                 avg_mu[i] += w * (pol.w_mu[i] - avg_mu[i]);
                 avg_sigma[i] += w * (pol.w_sigma[i] - avg_sigma[i]);
             }
+            for d in 0..dims {
+                avg_lin[d] += w * (pol.w_lin[d] - avg_lin[d]);
+            }
         }
         tick(ep);
     }
     if n_avg > 0 {
         pol.w_mu = avg_mu;
         pol.w_sigma = avg_sigma;
+        pol.w_lin = avg_lin;
     }
     let file =
         PolicyFile { task: env.task(), state_names: names, net, policy: pol, critic: v, u_range, params: p.clone() };
@@ -352,6 +405,120 @@ mod tests {
             x[r] = (c[r] - (r + 1..n).map(|k| a[r][k] * x[k]).sum::<f64>()) / a[r][r];
         }
         x
+    }
+
+    /// x(k+1) = 0.8 x(k) + u + 0.05 ε, r = −x(k+1)², starts uniform on [−1, 1]:
+    /// the best policy is the dead-beat gain u = −0.8 x, which no constant matches.
+    struct Scalar;
+    impl TrainEnv for Scalar {
+        fn task(&self) -> Task {
+            Task::Stepping
+        }
+        fn state_names(&self) -> Vec<String> {
+            vec!["roll_rad".into()]
+        }
+        fn u_range(&self) -> (f64, f64) {
+            (-1.0, 1.0)
+        }
+        fn reset(&mut self, _: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
+            vec![rng.random_range(-1.0..1.0)]
+        }
+        fn step(&mut self, x: &[f64], u: f64, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64, bool) {
+            let eps: f64 = StandardNormal.sample(rng);
+            let next = 0.8 * x[0] + u.clamp(-1.0, 1.0) + 0.05 * eps;
+            (vec![next], -next * next, false)
+        }
+    }
+
+    #[test]
+    fn the_linear_term_learns_a_feedback_gain() {
+        let p = AcParams {
+            gamma: 0.5,
+            alpha: 0.2,
+            beta: 0.002,
+            sigma_max: 0.2,
+            episodes: 3000,
+            sections: 10,
+            grid: 1,
+            seed: 4,
+            average_last: 0.2,
+            start_u: None,
+            linear: true,
+        };
+        // One NGnet centre: the NGnet alone is a constant, so any feedback is the linear term's.
+        let (pol, curve) = train(&mut Scalar, NgNet::new(vec![-1.0], vec![1.0], 1), None, &p, None, |_| {}).unwrap();
+        let gain = pol.policy.w_lin[0];
+        assert!((gain + 0.8).abs() < 0.1, "gain {gain}, dead-beat −0.8");
+        let ret = |c: &[EpisodeStat]| c.iter().map(|e| e.ret).sum::<f64>() / c.len() as f64;
+        assert!(ret(&curve[2900..]) > 0.5 * ret(&curve[..50]), "{} vs {}", ret(&curve[2900..]), ret(&curve[..50]));
+        // Without the term the same learner stays a constant.
+        let (flat, _) = train(
+            &mut Scalar,
+            NgNet::new(vec![-1.0], vec![1.0], 1),
+            None,
+            &AcParams { linear: false, ..p },
+            None,
+            |_| {},
+        )
+        .unwrap();
+        assert!(flat.policy.w_lin.is_empty());
+        assert_eq!(flat.mean_action(&[-0.5, 0.0]), flat.mean_action(&[0.5, 0.0]));
+    }
+
+    #[test]
+    fn a_warm_start_keeps_linear_gains_in_state_units_and_the_mean_on_the_new_box() {
+        let prev_net = NgNet::new(vec![-0.2, -1.0], vec![0.0, 1.0], 3);
+        let mut prev = PolicyFile {
+            task: Task::Stepping,
+            state_names: vec!["roll_rad".into(), "phase_rad".into()],
+            net: prev_net.clone(),
+            policy: GaussianPolicy::new(prev_net.len(), 2, 0.03),
+            critic: vec![0.0; prev_net.len()],
+            u_range: (-0.15, 0.05),
+            params: AcParams { linear: true, ..AcParams::for_task(Task::Stepping) },
+        };
+        prev.policy.w_mu.iter_mut().enumerate().for_each(|(i, w)| *w = -0.09 + 0.002 * i as f64);
+        prev.policy.w_lin = vec![0.02, -0.01];
+        // Zero episodes: train returns the carried policy as it starts.
+        let p = AcParams { episodes: 0, average_last: 0.0, ..prev.params.clone() };
+        let net = NgNet::new(vec![-0.25, -1.5], vec![0.05, 1.5], 3);
+        let mut env = Scalar2;
+        let (carried, _) = train(&mut env, net.clone(), Some(&prev), &p, None, |_| {}).unwrap();
+        // Gain per unit of state: w / half-width.
+        for d in 0..2 {
+            let per_unit = |w: &[f64], n: &NgNet| w[d] * 2.0 / (n.hi[d] - n.lo[d]);
+            let (a, b) = (per_unit(&prev.policy.w_lin, &prev_net), per_unit(&carried.policy.w_lin, &net));
+            assert!((a - b).abs() < 1e-12, "dim {d}: {a} vs {b}");
+        }
+        let unclamped = |f: &PolicyFile, x: &[f64]| f.policy.mean(&f.net.basis(x), &f.net.normalised(x));
+        for x in [[-0.1, 0.0], [-0.15, 0.5], [-0.05, -0.7]] {
+            let (a, b) = (unclamped(&prev, &x), unclamped(&carried, &x));
+            assert!((a - b).abs() < 2e-3, "at {x:?}: {a} vs carried {b}");
+        }
+        // The same box carries exactly.
+        let (same, _) = train(&mut env, prev_net, Some(&prev), &p, None, |_| {}).unwrap();
+        assert_eq!(same.policy.w_mu, prev.policy.w_mu);
+        assert_eq!(same.policy.w_lin, prev.policy.w_lin);
+    }
+
+    /// A two-state stepping-shaped env for warm-start checks (never stepped).
+    struct Scalar2;
+    impl TrainEnv for Scalar2 {
+        fn task(&self) -> Task {
+            Task::Stepping
+        }
+        fn state_names(&self) -> Vec<String> {
+            vec!["roll_rad".into(), "phase_rad".into()]
+        }
+        fn u_range(&self) -> (f64, f64) {
+            (-0.15, 0.05)
+        }
+        fn reset(&mut self, _: usize, _: &mut ChaCha8Rng) -> Vec<f64> {
+            vec![0.0, 0.0]
+        }
+        fn step(&mut self, x: &[f64], _: f64, _: &mut ChaCha8Rng) -> (Vec<f64>, f64, bool) {
+            (x.to_vec(), 0.0, false)
+        }
     }
 
     #[test]

@@ -66,3 +66,67 @@ impl TransitionModel for LinearGaussian {
             .collect()
     }
 }
+
+/// The variance τ² of a per-group offset from residuals grouped by episode:
+/// the one-way random-effects ANOVA moment estimator (Searle, Casella &
+/// McCulloch, *Variance Components*, §3.5),
+/// τ² = max(0, (MSB − MSW) / n₀), n₀ = (N − Σ n_g² / N) / (G − 1).
+/// Under white noise (no offset) MSB and MSW estimate the same variance and
+/// τ² ≈ 0. Groups with no rows are ignored; fewer than two groups, or no
+/// group with two rows, give 0.
+pub fn episode_offset_variance(groups: &[Vec<f64>]) -> f64 {
+    let groups: Vec<&Vec<f64>> = groups.iter().filter(|g| !g.is_empty()).collect();
+    let g = groups.len();
+    let n: usize = groups.iter().map(|v| v.len()).sum();
+    if g < 2 || n <= g {
+        return 0.0;
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let grand = groups.iter().map(|v| v.iter().sum::<f64>()).sum::<f64>() / n as f64;
+    let (mut ssw, mut ssb) = (0.0, 0.0);
+    for v in &groups {
+        let m = mean(v);
+        ssw += v.iter().map(|e| (e - m).powi(2)).sum::<f64>();
+        ssb += v.len() as f64 * (m - grand).powi(2);
+    }
+    let (msw, msb) = (ssw / (n - g) as f64, ssb / (g - 1) as f64);
+    let n0 = (n as f64 - groups.iter().map(|v| (v.len() * v.len()) as f64).sum::<f64>() / n as f64) / (g - 1) as f64;
+    ((msb - msw) / n0).max(0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    #[test]
+    fn episode_offset_variance_matches_the_closed_form() {
+        // Means 2 and 6 (grand 4): MSW = 4/2 = 2, MSB = 16/1, n₀ = (4 − 8/4)/1 = 2, τ² = 7.
+        assert_eq!(episode_offset_variance(&[vec![1.0, 3.0], vec![5.0, 7.0]]), 7.0);
+        // Equal group means: no offset (clipped at 0, not negative).
+        assert_eq!(episode_offset_variance(&[vec![1.0, 3.0], vec![3.0, 1.0]]), 0.0);
+        assert_eq!(episode_offset_variance(&[vec![1.0, 3.0]]), 0.0);
+        assert_eq!(episode_offset_variance(&[vec![1.0], vec![3.0], vec![]]), 0.0);
+    }
+
+    #[test]
+    fn episode_offset_variance_recovers_a_simulated_offset_and_finds_none_in_white_noise() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut draw = |sd: f64| -> f64 {
+            let e: f64 = StandardNormal.sample(&mut rng);
+            sd * e
+        };
+        // 400 groups of unequal sizes 20–39, τ = 0.3, σ = 1.
+        let groups: Vec<Vec<f64>> = (0..400)
+            .map(|g| {
+                let off = draw(0.3);
+                (0..20 + g % 20).map(|_| off + draw(1.0)).collect()
+            })
+            .collect();
+        let t2 = episode_offset_variance(&groups);
+        assert!((t2 - 0.09).abs() < 0.02, "τ² = {t2}, simulated 0.09");
+        let white: Vec<Vec<f64>> = (0..400).map(|g| (0..20 + g % 20).map(|_| draw(1.0)).collect()).collect();
+        assert!(episode_offset_variance(&white) < 0.01);
+    }
+}

@@ -103,6 +103,13 @@ impl NgNet {
         b
     }
 
+    /// z(x): each component mapped affinely from [lo, hi] to [−1, 1] (not
+    /// clipped: beyond the box z keeps growing), the features of the
+    /// actor's linear term.
+    pub fn normalised(&self, x: &[f64]) -> Vec<f64> {
+        x.iter().zip(self.lo.iter().zip(&self.hi)).map(|(v, (l, h))| (2.0 * v - l - h) / (h - l)).collect()
+    }
+
     /// Σ w_i b_i(x).
     pub fn eval(&self, w: &[f64], x: &[f64]) -> f64 {
         dot(w, &self.basis(x))
@@ -182,6 +189,16 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn normalised_maps_the_box_to_minus_one_one_and_goes_on_beyond_it() {
+        let net = NgNet::new(vec![-0.2, 1.0], vec![0.0, 3.0], 4);
+        for (x, z) in [([-0.2, 1.0], -1.0), ([0.0, 3.0], 1.0), ([-0.1, 2.0], 0.0), ([0.2, 5.0], 3.0)] {
+            for v in net.normalised(&x) {
+                assert!((v - z).abs() < 1e-12, "{x:?} → {v}, expected {z}");
+            }
+        }
+    }
 
     #[test]
     fn fit_reproduces_a_network_on_a_shifted_grid() {

@@ -232,6 +232,15 @@ impl SimEnv for WalkingSim {
 /// [`Task::model_exit_reward`]): the model knows nothing there. Actions are
 /// clamped to `u_range`, which should be the action range of the data the
 /// model was fitted on (a GP does not extrapolate).
+///
+/// Optionally ([`ModelEnv::with_episode_offsets`], not in the seed) each
+/// episode draws a persistent offset per target, added to the predictive
+/// mean at every section of that episode, and the per-section noise
+/// variance shrinks by the offset's variance. A GP of x(k+1) given
+/// (x(k), u(k)) explains a disturbance that lasts a whole episode (trunk
+/// mass, friction) as white noise, under which feedback looks worth
+/// little; with the offsets the model episodes have the persistent part
+/// too, which proportional feedback reduces and no constant action can.
 pub struct ModelEnv<'a> {
     pub model: &'a dyn TransitionModel,
     pub task: Task,
@@ -246,6 +255,8 @@ pub struct ModelEnv<'a> {
     pub hi: Vec<f64>,
     pub u_range: (f64, f64),
     pub exit_reward: f64,
+    /// Per model target: the standard deviation of its per-episode offset (empty = none).
+    pub episode_sd: Vec<f64>,
 }
 
 impl<'a> ModelEnv<'a> {
@@ -281,7 +292,41 @@ impl<'a> ModelEnv<'a> {
                 (l - margin * w, h + margin * w)
             })
             .unzip();
-        Ok(Self { model, task, state_names, z_map, target_of, progress_target, lo, hi, u_range, exit_reward })
+        Ok(Self {
+            model,
+            task,
+            state_names,
+            z_map,
+            target_of,
+            progress_target,
+            lo,
+            hi,
+            u_range,
+            exit_reward,
+            episode_sd: Vec::new(),
+        })
+    }
+
+    /// Per-episode offsets with these standard deviations, one per model target in target order.
+    ///
+    /// # Panics
+    /// If `sd` does not have one finite, non-negative entry per model target.
+    pub fn with_episode_offsets(mut self, sd: Vec<f64>) -> Self {
+        assert_eq!(sd.len(), self.model.targets().len(), "episode offsets: one per model target");
+        assert!(sd.iter().all(|v| v.is_finite() && *v >= 0.0), "episode offsets: {sd:?}");
+        self.episode_sd = sd;
+        self
+    }
+
+    /// One episode's offsets, per model target (empty, drawing nothing, without offsets).
+    pub fn draw_offsets<R: Rng>(&self, rng: &mut R) -> Vec<f64> {
+        self.episode_sd
+            .iter()
+            .map(|sd| {
+                let e: f64 = StandardNormal.sample(rng);
+                sd * e
+            })
+            .collect()
     }
 
     /// The model's state features (features minus `u_rad`), and the map from
@@ -321,10 +366,19 @@ impl<'a> ModelEnv<'a> {
         self.z_map.iter().map(|m| m.map_or(u, |i| x[i])).collect()
     }
 
-    /// One sampled transition: (x(k+1), r(k+1), done).
+    /// One sampled transition: (x(k+1), r(k+1), done), without episode offsets.
     pub fn step<R: Rng>(&self, x: &[f64], u: f64, rng: &mut R) -> (Vec<f64>, f64, bool) {
+        self.step_in_episode(x, u, &[], rng)
+    }
+
+    /// One sampled transition in an episode with `offsets` from [`ModelEnv::draw_offsets`]
+    /// (empty = none): per target, mean + offset and variance − sd².
+    pub fn step_in_episode<R: Rng>(&self, x: &[f64], u: f64, offsets: &[f64], rng: &mut R) -> (Vec<f64>, f64, bool) {
         let u = u.clamp(self.u_range.0, self.u_range.1);
-        let pred = self.model.predict(&self.z(x, u));
+        let mut pred = self.model.predict(&self.z(x, u));
+        for ((p, o), sd) in pred.iter_mut().zip(offsets).zip(&self.episode_sd) {
+            *p = (p.0 + o, p.1 - sd * sd);
+        }
         let sample = |(m, v): (f64, f64), rng: &mut R| {
             let e: f64 = StandardNormal.sample(rng);
             m + v.max(0.0).sqrt() * e
@@ -384,6 +438,39 @@ mod tests {
         // Actions are clamped to the data range before the model sees them.
         let (next, _, _) = env.step(&[0.0], -5.0, &mut rng);
         assert!((next[0] - 2.0 * -0.15).abs() < 1e-15);
+    }
+
+    #[test]
+    fn episode_offsets_persist_within_an_episode_and_keep_the_total_variance() {
+        // next_roll = 0 + N(0, 0.01): with an offset sd of 0.06 an episode's samples share
+        // one offset (variance 0.0036) and scatter around it with variance 0.0064.
+        let m = model(&["roll_rad", "u_rad"], &["next_roll_rad"], vec![vec![0.0, 0.0]], vec![0.0], 0.01);
+        let env = ModelEnv::new(&m, Task::Stepping, vec![-10.0], vec![10.0], 0.0, (-0.1, 0.1), -1.0)
+            .unwrap()
+            .with_episode_offsets(vec![0.06]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (episodes, sections) = (2000, 20);
+        let (mut means, mut within) = (Vec::new(), 0.0);
+        for _ in 0..episodes {
+            let off = env.draw_offsets(&mut rng);
+            let xs: Vec<f64> = (0..sections).map(|_| env.step_in_episode(&[0.0], 0.0, &off, &mut rng).0[0]).collect();
+            let m = xs.iter().sum::<f64>() / sections as f64;
+            within += xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (sections - 1) as f64 / episodes as f64;
+            means.push(m);
+        }
+        let between = means.iter().map(|m| m * m).sum::<f64>() / episodes as f64;
+        assert!((within - 0.0064).abs() < 0.0003, "within-episode variance {within}");
+        // Var(episode mean) = 0.0036 + 0.0064 / 20.
+        assert!((between - 0.00392).abs() < 0.0004, "variance of episode means {between}");
+        // Without offsets the same model gives independent sections: Var(mean) = 0.01 / 20.
+        let plain = ModelEnv::new(&m, Task::Stepping, vec![-10.0], vec![10.0], 0.0, (-0.1, 0.1), -1.0).unwrap();
+        assert!(plain.draw_offsets(&mut rng).is_empty());
+        let mut v = 0.0;
+        for _ in 0..episodes {
+            let m: f64 = (0..sections).map(|_| plain.step(&[0.0], 0.0, &mut rng).0[0]).sum::<f64>() / sections as f64;
+            v += m * m / episodes as f64;
+        }
+        assert!((v - 0.0005).abs() < 0.0001, "{v}");
     }
 
     #[test]

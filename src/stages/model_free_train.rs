@@ -46,6 +46,8 @@ crate::stage_params! {
         sigma_max: f64 = 0.03, unit "rad";
         /// NGnet centres per state dimension (default: as rl_train).
         grid: Option<usize> = None, unit "centres";
+        /// Add a linear term in the state to the actor's mean (as rl_train's `linear`).
+        linear: bool = false, unit "";
         /// Learner seed (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
         /// Position in the chain: each iteration has its own training episodes.
@@ -128,6 +130,7 @@ impl Stage for ModelFreeTrain {
             sections: p.sections,
             seed: ctx.stream_seed(&format!("model_free/{}/{}/actor", p.seed, p.iteration)),
             average_last: 0.0,
+            linear: p.linear,
             ..super::rl_train::ac_params(p.task, p.gamma, p.alpha, p.beta, p.sigma_max, p.grid)
         };
         let (lo, hi) = p.task.default_state_box();

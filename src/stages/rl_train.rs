@@ -34,7 +34,7 @@ use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
 use crate::rl::actor_critic::{state_box, train, AcParams, EpisodeStat, ModelStarts, PolicyFile};
 use crate::rl::controller::{Controller, Policy};
-use crate::rl::model::{load_model, TransitionModel};
+use crate::rl::model::{episode_offset_variance, load_model, TransitionModel};
 use crate::rl::ngnet::NgNet;
 use crate::rl::task::{ModelEnv, Task, ACTION};
 
@@ -64,6 +64,10 @@ crate::stage_params! {
         average_last: Option<f64> = None, unit "1";
         /// Where the actor starts without `init` (with `init` it continues from that policy): `zero` (u = 0, the nominal pattern, as in the seed) or `model_constant` (the constant action with the best mean return on the GP model, from a grid over the data's action range; no simulator transitions; u = 0 if no constant has a finite return).
         start: ActorStart = ActorStart::Zero, unit "";
+        /// Add a linear term in the state to the actor's mean (u = NGnet + gains · state scaled to [−1, 1] over the NGnet box; not in the seed): a feedback gain that holds beyond the data box, where the NGnet flattens out.
+        linear: bool = false, unit "";
+        /// Give each model episode a persistent offset per GP target, drawn with the between-episode variance of the GP's residuals on `data` (rows grouped by table and `meta_rollout`; one-way random-effects estimate), the per-section noise shrunk to match (not in the seed): disturbances that last an episode (trunk mass, friction) then persist on the model too, instead of being white noise.
+        episode_offsets: bool = false, unit "";
         /// Seed of the learner's random streams (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
         /// Learning iteration: each has its own random stream.
@@ -107,8 +111,9 @@ pub(crate) fn best_model_constant(
             let mut rng =
                 rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive_seed(seed, &format!("episode/{e}")));
             let mut x = starts[rng.random_range(0..starts.len())].clone();
+            let offsets = env.draw_offsets(&mut rng);
             for _ in 0..sections {
-                let (xn, r, done) = env.step(&x, u, &mut rng);
+                let (xn, r, done) = env.step_in_episode(&x, u, &offsets, &mut rng);
                 total += r;
                 if done {
                     break;
@@ -173,14 +178,14 @@ pub(crate) fn check_learning_rates(
 
 /// The transitions tables as training sees them: start states (rows without
 /// a fall, policy-state order), the actions, and the number of rows.
-pub(crate) struct TrainingData {
+pub struct TrainingData {
     pub starts: Vec<Vec<f64>>,
     pub actions: Vec<f64>,
     pub rows: usize,
 }
 
 /// Reads every table of `paths` (rows in file order).
-pub(crate) fn training_data(paths: &[std::path::PathBuf], names: &[String]) -> anyhow::Result<TrainingData> {
+pub fn training_data(paths: &[std::path::PathBuf], names: &[String]) -> anyhow::Result<TrainingData> {
     let mut d = TrainingData { starts: Vec::new(), actions: Vec::new(), rows: 0 };
     for path in paths {
         let df = data::read_table(path)?;
@@ -202,6 +207,57 @@ pub(crate) fn training_data(paths: &[std::path::PathBuf], names: &[String]) -> a
     Ok(d)
 }
 
+/// Per model target, the standard deviation of a per-episode offset: the
+/// GP's residuals y − μ(z) on the rows of `paths` without a fall, grouped by
+/// table and `meta_rollout` (one group per simulator episode), through
+/// [`episode_offset_variance`].
+pub fn episode_offset_sd(model: &dyn TransitionModel, paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<f64>> {
+    let targets = model.targets();
+    let mut groups: Vec<Vec<Vec<f64>>> = vec![Vec::new(); targets.len()];
+    for path in paths {
+        let df = data::read_table(path)?;
+        let n = df.height();
+        let fell = match data::column_f64(&df, "fell", path) {
+            Ok(f) => f,
+            Err(data::DataError::MissingColumn { .. }) => vec![0.0; n],
+            Err(e) => return Err(e.into()),
+        };
+        let rollout = data::column_f64(&df, "meta_rollout", path)
+            .context("episode_offsets groups rows by episode: the transitions table needs `meta_rollout`")?;
+        let read = |names: &[String]| -> anyhow::Result<Vec<Vec<f64>>> {
+            Ok(names.iter().map(|c| data::column_f64(&df, c, path)).collect::<Result<_, _>>()?)
+        };
+        let (z, y) = (read(model.features())?, read(targets)?);
+        let mut by_rollout: std::collections::BTreeMap<i64, Vec<usize>> = Default::default();
+        for i in (0..n).filter(|&i| fell[i] == 0.0) {
+            by_rollout.entry(rollout[i] as i64).or_default().push(i);
+        }
+        for rows in by_rollout.values() {
+            let mut res = vec![Vec::with_capacity(rows.len()); targets.len()];
+            for &i in rows {
+                let pred = model.predict(&z.iter().map(|c| c[i]).collect::<Vec<_>>());
+                for (t, r) in res.iter_mut().enumerate() {
+                    r.push(y[t][i] - pred[t].0);
+                }
+            }
+            for (g, r) in groups.iter_mut().zip(res) {
+                g.push(r);
+            }
+        }
+    }
+    Ok(groups.iter().map(|g| episode_offset_variance(g).sqrt()).collect())
+}
+
+/// What [`train_on`] returns.
+pub(crate) struct Trained {
+    pub policy: PolicyFile,
+    pub curve: Vec<EpisodeStat>,
+    /// Rows of the data tables: the simulator transitions the policy used.
+    pub rows: usize,
+    /// Per model target, the per-episode offset sd the model env used (empty = none).
+    pub episode_sd: Vec<f64>,
+}
+
 pub(crate) fn train_on(
     model: &dyn TransitionModel,
     data_paths: &[std::path::PathBuf],
@@ -209,7 +265,7 @@ pub(crate) fn train_on(
     p: &RlTrainParams,
     seed: u64,
     tick: impl FnMut(usize),
-) -> anyhow::Result<(PolicyFile, Vec<EpisodeStat>, usize)> {
+) -> anyhow::Result<Trained> {
     let (names, _) = ModelEnv::state_features(model, p.task)?;
     let data = training_data(data_paths, &names)?;
     let (lo, hi) = state_box(&data.starts);
@@ -220,7 +276,10 @@ pub(crate) fn train_on(
         anyhow::bail!("column `{ACTION}` has no values inside the task's action range [{t_lo}, {t_hi}]");
     }
     let exit = p.exit_reward.unwrap_or(p.task.model_exit_reward());
-    let env = ModelEnv::new(model, p.task, lo.clone(), hi.clone(), p.margin, (u_lo, u_hi), exit)?;
+    let mut env = ModelEnv::new(model, p.task, lo.clone(), hi.clone(), p.margin, (u_lo, u_hi), exit)?;
+    if p.episode_offsets {
+        env = env.with_episode_offsets(episode_offset_sd(model, data_paths)?);
+    }
     let start_u = match (init, p.start) {
         (None, ActorStart::ModelConstant) => {
             best_model_constant(&env, &data.starts, (u_lo, u_hi), p.sections, crate::seed::derive_seed(seed, "start"))
@@ -233,12 +292,13 @@ pub(crate) fn train_on(
         seed,
         average_last: p.average_last.unwrap_or(p.task.default_average_last()),
         start_u,
+        linear: p.linear,
         ..ac_params(p.task, p.gamma, p.alpha, p.beta, p.sigma_max, p.grid)
     };
     let net = NgNet::new(lo, hi, ac.grid);
-    let mut on = ModelStarts { env: &env, starts: &data.starts };
+    let mut on = ModelStarts::new(&env, &data.starts);
     let (policy, curve) = train(&mut on, net, init, &ac, None, tick)?;
-    Ok((policy, curve, data.rows))
+    Ok(Trained { policy, curve, rows: data.rows, episode_sd: env.episode_sd.clone() })
 }
 
 pub(crate) fn curve_table(curve: &[EpisodeStat]) -> Table {
@@ -312,7 +372,7 @@ impl Stage for RlTrain {
         };
         let pb = ctx.progress(p.episodes as u64, "episodes");
         let seed = crate::seed::derive_seed(ctx.seed, &format!("rl_train/{}/{}", p.seed, p.iteration));
-        let (policy, curve, rows) =
+        let Trained { policy, curve, rows, episode_sd } =
             train_on(model.as_ref(), ctx.input_list("data"), init.as_ref(), p, seed, |_| pb.inc(1))?;
         pb.finish_and_clear();
         let basis_functions = policy.net.len();
@@ -322,13 +382,17 @@ impl Stage for RlTrain {
         let tail = &curve[curve.len().saturating_sub(100)..];
         let head = &curve[..curve.len().min(100)];
         let mean = |c: &[EpisodeStat]| c.iter().map(|e| e.ret).sum::<f64>() / c.len().max(1) as f64;
-        Ok(Metrics::from([
+        let mut metrics = Metrics::from([
             ("return_first100".into(), mean(head)),
             ("return_last100".into(), mean(tail)),
             ("terminated_episodes".into(), curve.iter().filter(|c| c.terminated).count() as f64),
             ("basis_functions".into(), basis_functions as f64),
             ("sim_transitions".into(), rows as f64),
-        ]))
+        ]);
+        for (t, sd) in model.targets().iter().zip(&episode_sd) {
+            metrics.insert(format!("episode_offset_sd_{t}"), *sd);
+        }
+        Ok(metrics)
     }
 }
 
@@ -337,6 +401,57 @@ mod tests {
     use super::*;
     use crate::rl::model::LinearGaussian;
     use crate::sim::stepping::SteppingConfig;
+
+    #[test]
+    fn episode_offset_sd_recovers_per_rollout_offsets_of_a_known_model() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        // next_roll = 0.5 roll + u + offset(rollout) + 0.01 ε, offsets with sd 0.02, in two
+        // tables of 60 rollouts × 30 sections; the fall rows (huge residuals) are left out.
+        let m = LinearGaussian {
+            features: vec!["roll_rad".into(), "u_rad".into()],
+            targets: vec!["next_roll_rad".into()],
+            a: vec![vec![0.5, 1.0]],
+            c: vec![0.0],
+            noise_var: vec![1e-4],
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let mut n = || -> f64 { StandardNormal.sample(&mut rng) };
+        let dir = tempfile::tempdir().unwrap();
+        let mut paths = Vec::new();
+        for table in 0..2 {
+            let (mut ro, mut x, mut u, mut y, mut fell) = (vec![], vec![], vec![], vec![], vec![]);
+            for r in 0..60 {
+                let off = 0.02 * n();
+                for k in 0..30 {
+                    let (xi, ui) = (0.1 * n(), 0.05 * n());
+                    ro.push(r);
+                    x.push(xi);
+                    u.push(ui);
+                    let f = k == 29 && r % 7 == 0;
+                    y.push(if f { 1.0 } else { 0.5 * xi + ui + off + 0.01 * n() });
+                    fell.push(f);
+                }
+            }
+            let t = Table::new()
+                .i64("meta_rollout", "", ro)
+                .f64("roll_rad", "rad", x)
+                .f64("u_rad", "rad", u)
+                .f64("next_roll_rad", "rad", y)
+                .bool("fell", fell);
+            let path = dir.path().join(format!("t{table}.parquet"));
+            data::write_parquet(&path, &t, &Default::default()).unwrap();
+            paths.push(path);
+        }
+        let sd = episode_offset_sd(&m, &paths).unwrap();
+        assert!((sd[0] - 0.02).abs() < 0.004, "sd {}, simulated 0.02", sd[0]);
+        // A table without `meta_rollout` is an error naming the column.
+        let t = Table::new().f64("roll_rad", "rad", vec![0.0]).f64("u_rad", "rad", vec![0.0]);
+        let bad = dir.path().join("bad.parquet");
+        data::write_parquet(&bad, &t, &Default::default()).unwrap();
+        let err = format!("{:#}", episode_offset_sd(&m, &[bad]).unwrap_err());
+        assert!(err.contains("meta_rollout"), "{err}");
+    }
 
     #[test]
     fn the_model_constant_is_the_closed_form_fixed_point() {

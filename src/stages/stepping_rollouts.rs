@@ -225,7 +225,7 @@ pub(crate) mod tests {
             controller: crate::rl::controller::Controller::ActorCritic(crate::rl::actor_critic::PolicyFile {
                 task: Task::Walking,
                 state_names: vec!["velocity_m_s".into()],
-                policy: GaussianPolicy::new(net.len(), 0.03),
+                policy: GaussianPolicy::new(net.len(), 0, 0.03),
                 critic: vec![0.0; 3],
                 net,
                 u_range: (0.0, 0.18),
