@@ -125,6 +125,31 @@ pub fn fit_gpr(
     Ok((kernel, post, FitReport { evaluations, iterations, stop, best_start }))
 }
 
+/// Residuals of the training rows, each block predicted from the other rows
+/// only (same hyperparameters): for a block B,
+/// y_B − μ_{−B}(X_B) = [K̃⁻¹]_BB⁻¹ α_B with K̃ = K + σn²I, α = K̃⁻¹y (the
+/// block form of GPML eq. 5.12; no refit). `l` is chol(K̃), `blocks` the
+/// row indices of each block (disjoint). Rows in no block get no residual
+/// (returned as NaN). In y's (normalised) units.
+pub fn block_held_out_residuals(l: &Mat<f64>, alpha: &[f64], blocks: &[Vec<usize>]) -> Vec<f64> {
+    let inv = inverse_from_chol(l);
+    let mut out = vec![f64::NAN; alpha.len()];
+    for rows in blocks.iter().filter(|b| !b.is_empty()) {
+        let m = rows.len();
+        let mut block = Mat::<f64>::from_fn(m, m, |i, j| inv[(rows[i], rows[j])]);
+        let mut r: Vec<f64> = rows.iter().map(|&i| alpha[i]).collect();
+        if chol_in_place(&mut block, "held-out block of (K + σn²I)⁻¹").is_err() {
+            continue; // numerically singular block: leave its rows without a residual
+        }
+        solve_lower(&block, &mut r);
+        solve_lower_t(&block, &mut r);
+        for (&i, v) in rows.iter().zip(r) {
+            out[i] = v;
+        }
+    }
+    out
+}
+
 /// One target of a saved [`GprModel`].
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct GprTargetModel {
@@ -220,10 +245,83 @@ impl GprModel {
     }
 }
 
+impl GprModel {
+    /// Per raw input row z (in `self.features` order) with observed targets
+    /// y and a group id: per row and target, y − μ in original units, where
+    /// μ is predicted from the training rows outside the row's group when z
+    /// is a training input ([`block_held_out_residuals`]; training rows are
+    /// matched by their standardised inputs, bit for bit) and from the whole
+    /// fit otherwise. Holding a group out keeps the GP from explaining an
+    /// effect the whole group shares by its own rows.
+    pub fn group_held_out_residuals(&self, z: &[Vec<f64>], y: &[Vec<f64>], group: &[usize]) -> Vec<Vec<f64>> {
+        use std::collections::HashMap;
+        let d = self.x_train.d;
+        let key = |row: &[f64]| row.iter().map(|v| v.to_bits()).collect::<Vec<u64>>();
+        let mut free: HashMap<Vec<u64>, Vec<usize>> = HashMap::new();
+        for i in (0..self.x_train.n).rev() {
+            free.entry(key(&self.x_train.data[i * d..(i + 1) * d])).or_default().push(i);
+        }
+        // training row of each input row, if any (each training row used once)
+        let train_row: Vec<Option<usize>> =
+            z.iter().map(|r| free.get_mut(&key(&self.standardizer.apply(r))).and_then(|v| v.pop())).collect();
+        let mut blocks: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+        for (r, t) in train_row.iter().enumerate() {
+            if let Some(t) = t {
+                blocks.entry(group[r]).or_default().push(*t);
+            }
+        }
+        let blocks: Vec<Vec<usize>> = blocks.into_values().collect();
+        let held: Vec<Vec<f64>> = self
+            .outputs
+            .iter()
+            .map(|o| {
+                let l = o.l.as_ref().expect("GprModel::load or a fitted model provides the factor");
+                block_held_out_residuals(l, &o.alpha, &blocks)
+            })
+            .collect();
+        z.iter()
+            .enumerate()
+            .map(|(r, row)| {
+                let plain = || self.predict(row);
+                let mut all = None;
+                (0..self.outputs.len())
+                    .map(|t| match train_row[r].map(|i| held[t][i]).filter(|v| v.is_finite()) {
+                        Some(v) => self.outputs[t].y_scale * v,
+                        None => y[r][t] - all.get_or_insert_with(plain)[t].0,
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::gp::kernel::KernelKind;
+
+    #[test]
+    fn block_held_out_residuals_equal_a_refit_without_the_block() {
+        // SE + noise on 12 points of one input; blocks {0..4}, {4..9}; rows 9..12 in no block.
+        let xs: Vec<f64> = (0..12).map(|i| (i as f64 * 0.37).sin() * 2.0).collect();
+        let y: Vec<f64> = xs.iter().enumerate().map(|(i, x)| x.cos() + 0.1 * (i as f64 * 1.3).sin()).collect();
+        let k = Kernel::new(KernelKind::SeIsoNoise, 1, 0.8, 1.3, 0.05);
+        let x = Inputs { n: 12, d: 1, data: xs.clone() };
+        let (post, _) = gpr_lml(&k, &x, &y, false).unwrap();
+        let blocks = vec![(0..4).collect::<Vec<_>>(), (4..9).collect()];
+        let res = block_held_out_residuals(&post.l, &post.alpha, &blocks);
+        for b in &blocks {
+            let rest: Vec<usize> = (0..12).filter(|i| !b.contains(i)).collect();
+            let xr = Inputs { n: rest.len(), d: 1, data: rest.iter().map(|&i| xs[i]).collect() };
+            let yr: Vec<f64> = rest.iter().map(|&i| y[i]).collect();
+            let (pr, _) = gpr_lml(&k, &xr, &yr, false).unwrap();
+            for &i in b {
+                let mu = dot(&k.cross(&xr, &[xs[i]]), &pr.alpha);
+                assert!((res[i] - (y[i] - mu)).abs() < 1e-9, "row {i}: {} vs refit {}", res[i], y[i] - mu);
+            }
+        }
+        assert!(res[9..].iter().all(|v| v.is_nan()));
+    }
 
     #[test]
     fn two_point_closed_form() {

@@ -16,6 +16,13 @@ pub trait TransitionModel: Send + Sync {
     fn targets(&self) -> &[String];
     /// Per target (mean, variance incl. noise), original units.
     fn predict(&self, z: &[f64]) -> Vec<(f64, f64)>;
+    /// Per row of observed transitions (inputs z, targets y, a group per row):
+    /// per target, y − μ(z), with μ predicted without the row's own group
+    /// where the model can do that (a GP: see
+    /// `GprModel::group_held_out_residuals`); by default from the whole model.
+    fn group_residuals(&self, z: &[Vec<f64>], y: &[Vec<f64>], _group: &[usize]) -> Vec<Vec<f64>> {
+        z.iter().zip(y).map(|(z, y)| self.predict(z).iter().zip(y).map(|(p, y)| y - p.0).collect()).collect()
+    }
 }
 
 /// Loads the GP JSON written by `gpr_train`.
@@ -35,6 +42,9 @@ impl TransitionModel for crate::gp::GprModel {
     }
     fn predict(&self, z: &[f64]) -> Vec<(f64, f64)> {
         crate::gp::GprModel::predict(self, z)
+    }
+    fn group_residuals(&self, z: &[Vec<f64>], y: &[Vec<f64>], group: &[usize]) -> Vec<Vec<f64>> {
+        self.group_held_out_residuals(z, y, group)
     }
 }
 

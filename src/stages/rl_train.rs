@@ -210,10 +210,16 @@ pub fn training_data(paths: &[std::path::PathBuf], names: &[String]) -> anyhow::
 /// Per model target, the standard deviation of a per-episode offset: the
 /// GP's residuals y − μ(z) on the rows of `paths` without a fall, grouped by
 /// table and `meta_rollout` (one group per simulator episode), through
-/// [`episode_offset_variance`].
+/// [`episode_offset_variance`]. Each episode's residuals are predicted by
+/// the GP without that episode's rows (same hyperparameters; see
+/// [`TransitionModel::group_residuals`]): with them, a flexible GP explains
+/// part of an episode's offset by the states that episode visited (stepping,
+/// tuning learner seed 100, iteration 3: 0.0018 rad in sample, 0.0021 rad
+/// held out, for θ_roll).
 pub fn episode_offset_sd(model: &dyn TransitionModel, paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<f64>> {
     let targets = model.targets();
-    let mut groups: Vec<Vec<Vec<f64>>> = vec![Vec::new(); targets.len()];
+    let (mut z, mut y, mut group) = (Vec::new(), Vec::new(), Vec::new());
+    let mut next_group = 0usize;
     for path in paths {
         let df = data::read_table(path)?;
         let n = df.height();
@@ -227,25 +233,28 @@ pub fn episode_offset_sd(model: &dyn TransitionModel, paths: &[std::path::PathBu
         let read = |names: &[String]| -> anyhow::Result<Vec<Vec<f64>>> {
             Ok(names.iter().map(|c| data::column_f64(&df, c, path)).collect::<Result<_, _>>()?)
         };
-        let (z, y) = (read(model.features())?, read(targets)?);
-        let mut by_rollout: std::collections::BTreeMap<i64, Vec<usize>> = Default::default();
+        let (zc, yc) = (read(model.features())?, read(targets)?);
+        let mut ids: std::collections::BTreeMap<i64, usize> = Default::default();
         for i in (0..n).filter(|&i| fell[i] == 0.0) {
-            by_rollout.entry(rollout[i] as i64).or_default().push(i);
-        }
-        for rows in by_rollout.values() {
-            let mut res = vec![Vec::with_capacity(rows.len()); targets.len()];
-            for &i in rows {
-                let pred = model.predict(&z.iter().map(|c| c[i]).collect::<Vec<_>>());
-                for (t, r) in res.iter_mut().enumerate() {
-                    r.push(y[t][i] - pred[t].0);
-                }
-            }
-            for (g, r) in groups.iter_mut().zip(res) {
-                g.push(r);
-            }
+            let g = *ids.entry(rollout[i] as i64).or_insert_with(|| {
+                next_group += 1;
+                next_group - 1
+            });
+            z.push(zc.iter().map(|c| c[i]).collect::<Vec<f64>>());
+            y.push(yc.iter().map(|c| c[i]).collect::<Vec<f64>>());
+            group.push(g);
         }
     }
-    Ok(groups.iter().map(|g| episode_offset_variance(g).sqrt()).collect())
+    let res = model.group_residuals(&z, &y, &group);
+    Ok((0..targets.len())
+        .map(|t| {
+            let mut groups = vec![Vec::new(); next_group];
+            for (r, g) in res.iter().zip(&group) {
+                groups[*g].push(r[t]);
+            }
+            episode_offset_variance(&groups).sqrt()
+        })
+        .collect())
 }
 
 /// What [`train_on`] returns.
