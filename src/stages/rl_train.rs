@@ -26,6 +26,17 @@
 //! its defaults without falls). For walking, the GP the actor learns on is
 //! fitted without the transitions that ended in a fall (`filter_rows`; 0.189
 //! against 0.172 m/s at iteration 3 on the tuning seeds, no falls either way).
+//!
+//! Two options are off in the paper pipeline, after trials on the tuning
+//! seeds (`pipelines/tune_learning.toml`, families `*_lin`, `*_off`,
+//! `*_offlin`; numbers in its report): `linear` (a linear term in the
+//! actor's mean) and `episode_offsets` (persistent per-episode offsets on
+//! the model). Neither lowered the stepping error at iteration 3 by more
+//! than the seeds' spread, and on walking both lost speed or fell. The
+//! reason shows in `tests/model_policy_ranking.rs`: the GP model ranks the
+//! hand-made law's gains differently from the simulator (its best gain on
+//! θ_roll is about −0.5, the simulator's −1), so a learner that finds the
+//! model's optimum cannot reach the simulator's.
 
 use anyhow::Context;
 
@@ -184,17 +195,23 @@ pub struct TrainingData {
     pub rows: usize,
 }
 
+/// A transitions table and its `fell` column as 0/1 (all 0 when it has none).
+fn read_with_falls(path: &std::path::Path) -> anyhow::Result<(data::Frame, Vec<f64>)> {
+    let df = data::read_table(path)?;
+    let fell = match data::column_f64(&df, "fell", path) {
+        Ok(f) => f,
+        Err(data::DataError::MissingColumn { .. }) => vec![0.0; df.height()],
+        Err(e) => return Err(e.into()),
+    };
+    Ok((df, fell))
+}
+
 /// Reads every table of `paths` (rows in file order).
 pub fn training_data(paths: &[std::path::PathBuf], names: &[String]) -> anyhow::Result<TrainingData> {
     let mut d = TrainingData { starts: Vec::new(), actions: Vec::new(), rows: 0 };
     for path in paths {
-        let df = data::read_table(path)?;
+        let (df, fell) = read_with_falls(path)?;
         let n = df.height();
-        let fell = match data::column_f64(&df, "fell", path) {
-            Ok(f) => f,
-            Err(data::DataError::MissingColumn { .. }) => vec![0.0; n],
-            Err(e) => return Err(e.into()),
-        };
         let cols: Vec<Vec<f64>> = names.iter().map(|c| data::column_f64(&df, c, path)).collect::<Result<_, _>>()?;
         d.starts.extend((0..n).filter(|&i| fell[i] == 0.0).map(|i| cols.iter().map(|c| c[i]).collect()));
         d.actions.extend(data::column_f64(&df, ACTION, path)?);
@@ -221,13 +238,8 @@ pub fn episode_offset_sd(model: &dyn TransitionModel, paths: &[std::path::PathBu
     let (mut z, mut y, mut group) = (Vec::new(), Vec::new(), Vec::new());
     let mut next_group = 0usize;
     for path in paths {
-        let df = data::read_table(path)?;
+        let (df, fell) = read_with_falls(path)?;
         let n = df.height();
-        let fell = match data::column_f64(&df, "fell", path) {
-            Ok(f) => f,
-            Err(data::DataError::MissingColumn { .. }) => vec![0.0; n],
-            Err(e) => return Err(e.into()),
-        };
         let rollout = data::column_f64(&df, "meta_rollout", path)
             .context("episode_offsets groups rows by episode: the transitions table needs `meta_rollout`")?;
         let read = |names: &[String]| -> anyhow::Result<Vec<Vec<f64>>> {
@@ -411,19 +423,24 @@ mod tests {
     use crate::rl::model::LinearGaussian;
     use crate::sim::stepping::SteppingConfig;
 
+    /// next_roll = 0.5 roll + `gain` u + N(0, `noise_var`).
+    fn roll_model(gain: f64, noise_var: f64) -> LinearGaussian {
+        LinearGaussian {
+            features: vec!["roll_rad".into(), "u_rad".into()],
+            targets: vec!["next_roll_rad".into()],
+            a: vec![vec![0.5, gain]],
+            c: vec![0.0],
+            noise_var: vec![noise_var],
+        }
+    }
+
     #[test]
     fn episode_offset_sd_recovers_per_rollout_offsets_of_a_known_model() {
         use rand::SeedableRng;
         use rand_distr::{Distribution, StandardNormal};
         // next_roll = 0.5 roll + u + offset(rollout) + 0.01 ε, offsets with sd 0.02, in two
         // tables of 60 rollouts × 30 sections; the fall rows (huge residuals) are left out.
-        let m = LinearGaussian {
-            features: vec!["roll_rad".into(), "u_rad".into()],
-            targets: vec!["next_roll_rad".into()],
-            a: vec![vec![0.5, 1.0]],
-            c: vec![0.0],
-            noise_var: vec![1e-4],
-        };
+        let m = roll_model(1.0, 1e-4);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let mut n = || -> f64 { StandardNormal.sample(&mut rng) };
         let dir = tempfile::tempdir().unwrap();
@@ -467,13 +484,7 @@ mod tests {
         // next_roll = 0.5 roll + 2 u: under a constant u the roll settles at 4u, so
         // u* = θ_d/4 keeps an episode started at θ_d there with zero cost; any
         // other constant pays. The grid's point nearest θ_d/4 must win.
-        let m = LinearGaussian {
-            features: vec!["roll_rad".into(), "u_rad".into()],
-            targets: vec!["next_roll_rad".into()],
-            a: vec![vec![0.5, 2.0]],
-            c: vec![0.0],
-            noise_var: vec![0.0],
-        };
+        let m = roll_model(2.0, 0.0);
         let range = (-0.15, 0.05);
         let env = ModelEnv::new(&m, Task::Stepping, vec![-1.0], vec![1.0], 0.0, range, -1.0).unwrap();
         let theta_d = SteppingConfig::default().theta_d;
