@@ -334,7 +334,8 @@ pub(crate) fn curve_table(curve: &[EpisodeStat]) -> Table {
 
 impl Stage for RlTrain {
     const KIND: &'static str = "rl_train";
-    const VERSION: u32 = 3;
+    // 4: episode_offsets estimated from held-out residuals (outputs without it unchanged)
+    const VERSION: u32 = 4;
     const DOC: &'static str = "actor-critic (NGnet critic, TD(0), Gaussian policy, eligibility traces) on a GP transition model, warm-started from the previous iteration";
     type Params = RlTrainParams;
     fn inputs() -> Vec<InputDecl> {
