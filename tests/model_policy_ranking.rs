@@ -1,6 +1,6 @@
 //! Dev diagnostic, ignored by default: how a GP model ranks policies.
-//! It runs each policy on the same model environment `rl_train` builds
-//! (data box, action range, exit reward, optionally per-episode offsets)
+//! It runs each policy on the model environment `rl_train` builds
+//! ([`model_env`] with its default parameters; optionally per-episode offsets)
 //! and prints the mean model return over 400 episodes with common random
 //! numbers. It also runs the hand-made law's family: constants and linear
 //! gains on θ_roll (stepping) or velocity (walking). If the model's best gain
@@ -17,7 +17,8 @@
 //! −|θ_roll − θ_d| instead of the squared error (stepping).
 
 use gaitlab::rl::controller::Policy;
-use gaitlab::rl::task::{ModelEnv, Task};
+use gaitlab::rl::task::Task;
+use gaitlab::stages::rl_train::{model_env, RlTrainParams};
 use rand::{Rng, SeedableRng};
 
 fn var(name: &str) -> String {
@@ -30,23 +31,24 @@ fn model_policy_ranking() {
     let task = if var("GP_TASK") == "walking" { Task::Walking } else { Task::Stepping };
     let model = gaitlab::rl::model::load_model(std::path::Path::new(&var("GP_MODEL"))).unwrap();
     let data: Vec<std::path::PathBuf> = var("GP_DATA").split(',').map(Into::into).collect();
-    let (names, _) = ModelEnv::state_features(model.as_ref(), task).unwrap();
-    let d = gaitlab::stages::rl_train::training_data(&data, &names).unwrap();
-    let (lo, hi) = gaitlab::rl::actor_critic::state_box(&d.starts);
-    let (t_lo, t_hi) = task.u_range();
-    let u_lo = d.actions.iter().cloned().fold(f64::INFINITY, f64::min).max(t_lo);
-    let u_hi = d.actions.iter().cloned().fold(f64::NEG_INFINITY, f64::max).min(t_hi);
-    let mut env = ModelEnv::new(model.as_ref(), task, lo, hi, 0.25, (u_lo, u_hi), task.model_exit_reward()).unwrap();
-    if std::env::var("GP_OFFSETS").is_ok() {
-        let scale: f64 = std::env::var("GP_OFFSETS").unwrap().parse().unwrap_or(1.0);
-        let sd: Vec<f64> = gaitlab::stages::rl_train::episode_offset_sd(model.as_ref(), &data)
-            .unwrap()
-            .iter()
-            .map(|v| v * scale)
-            .collect();
+    // rl_train's defaults for the task, with its offsets if asked (scaled by GP_OFFSETS).
+    let raw: gaitlab::pipeline::params::RawParams = [
+        ("task".to_string(), toml::Value::String(task.name().into())),
+        ("episode_offsets".to_string(), toml::Value::Boolean(std::env::var("GP_OFFSETS").is_ok())),
+    ]
+    .into_iter()
+    .collect();
+    let p = <RlTrainParams as gaitlab::pipeline::params::Params>::from_raw(&raw).unwrap();
+    let (mut env, d) = model_env(model.as_ref(), &data, &p).unwrap();
+    if let Ok(scale) = std::env::var("GP_OFFSETS") {
+        let scale: f64 = scale.parse().expect("GP_OFFSETS is a number");
+        let sd: Vec<f64> = env.episode_sd.iter().map(|v| v * scale).collect();
         println!("per-episode offset sd per target: {sd:?}");
         env = env.with_episode_offsets(sd);
     }
+    let names = env.state_names.clone();
+    let (t_lo, t_hi) = task.u_range();
+    let (u_lo, u_hi) = env.u_range;
     let abs = std::env::var("GP_ABS").is_ok();
     let all = task.state_names();
     // (mean return, episodes that left the data box)

@@ -243,9 +243,7 @@ impl GprModel {
             })
             .collect()
     }
-}
 
-impl GprModel {
     /// Per raw input row z (in `self.features` order) with observed targets
     /// y and a group id: per row and target, y − μ in original units, where
     /// μ is predicted from the training rows outside the row's group when z

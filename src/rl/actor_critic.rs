@@ -108,7 +108,8 @@ impl PolicyFile {
     /// The deterministic action: clamp(μ(x)), x a full task state.
     pub fn mean_action(&self, task_state: &[f64]) -> f64 {
         let x = self.select(task_state);
-        self.policy.mean(&self.net.basis(&x), &self.net.normalised(&x)).clamp(self.u_range.0, self.u_range.1)
+        let z = linear_features(&self.net, &x, !self.policy.w_lin.is_empty());
+        self.policy.mean(&self.net.basis(&x), &z).clamp(self.u_range.0, self.u_range.1)
     }
 
     pub fn sigma(&self, task_state: &[f64]) -> f64 {
@@ -149,6 +150,16 @@ impl PolicyFile {
             )));
         }
         Ok(())
+    }
+}
+
+/// z(x) for the actor's linear term, or an empty vector (no allocation, no
+/// work) when the actor has none: it is computed at every training step.
+fn linear_features(net: &NgNet, x: &[f64], linear: bool) -> Vec<f64> {
+    if linear {
+        net.normalised(x)
+    } else {
+        Vec::new()
     }
 }
 
@@ -285,8 +296,9 @@ pub fn train(
             let w_mu = if prev.net == net && w_lin == prev.policy.w_lin {
                 prev.policy.w_mu.clone()
             } else {
+                let prev_z = |x: &[f64]| linear_features(&prev.net, x, !prev.policy.w_lin.is_empty());
                 net.fit(|x| {
-                    prev.policy.mean(&prev.net.basis(x), &prev.net.normalised(x)) - dot(&w_lin, &net.normalised(x))
+                    prev.policy.mean(&prev.net.basis(x), &prev_z(x)) - dot(&w_lin, &linear_features(&net, x, dims > 0))
                 })
             };
             let pol = GaussianPolicy { w_mu, w_sigma: carry(&prev.policy.w_sigma), w_lin, sigma_max: p.sigma_max };
@@ -313,7 +325,7 @@ pub fn train(
         let mut k = 0;
         let mut terminated = false;
         while k < p.sections && !max_transitions.is_some_and(|m| transitions >= m) {
-            let (b, z) = (net.basis(&x), net.normalised(&x));
+            let (b, z) = (net.basis(&x), linear_features(&net, &x, dims > 0));
             let (mu, sigma) = (pol.mean(&b, &z), pol.sigma(&b));
             let eps: f64 = StandardNormal.sample(&mut rng);
             let u = mu + sigma * eps;

@@ -230,9 +230,9 @@ pub fn training_data(paths: &[std::path::PathBuf], names: &[String]) -> anyhow::
 /// [`episode_offset_variance`]. Each episode's residuals are predicted by
 /// the GP without that episode's rows (same hyperparameters; see
 /// [`TransitionModel::group_residuals`]): with them, a flexible GP explains
-/// part of an episode's offset by the states that episode visited (stepping,
-/// tuning learner seed 100, iteration 3: 0.0018 rad in sample, 0.0021 rad
-/// held out, for θ_roll).
+/// part of an episode's offset by the states that episode visited (stepping
+/// at the paper's settings, tuning learner seed 100, iteration 3: 0.0018 rad
+/// in sample, 0.0021 rad held out, for θ_roll).
 pub fn episode_offset_sd(model: &dyn TransitionModel, paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<f64>> {
     let targets = model.targets();
     let (mut z, mut y, mut group) = (Vec::new(), Vec::new(), Vec::new());
@@ -279,14 +279,16 @@ pub(crate) struct Trained {
     pub episode_sd: Vec<f64>,
 }
 
-pub(crate) fn train_on(
-    model: &dyn TransitionModel,
+/// The model environment `rl_train` trains on, with the data it is built
+/// from: start states and the NGnet box from `data_paths` (rows without a
+/// fall), the action range of the data within the task's, the exit reward,
+/// and per-episode offsets if `p.episode_offsets`. `tests/model_policy_ranking.rs`
+/// scores policies on exactly this environment.
+pub fn model_env<'m>(
+    model: &'m dyn TransitionModel,
     data_paths: &[std::path::PathBuf],
-    init: Option<&PolicyFile>,
     p: &RlTrainParams,
-    seed: u64,
-    tick: impl FnMut(usize),
-) -> anyhow::Result<Trained> {
+) -> anyhow::Result<(ModelEnv<'m>, TrainingData)> {
     let (names, _) = ModelEnv::state_features(model, p.task)?;
     let data = training_data(data_paths, &names)?;
     let (lo, hi) = state_box(&data.starts);
@@ -297,13 +299,25 @@ pub(crate) fn train_on(
         anyhow::bail!("column `{ACTION}` has no values inside the task's action range [{t_lo}, {t_hi}]");
     }
     let exit = p.exit_reward.unwrap_or(p.task.model_exit_reward());
-    let mut env = ModelEnv::new(model, p.task, lo.clone(), hi.clone(), p.margin, (u_lo, u_hi), exit)?;
+    let mut env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
     if p.episode_offsets {
         env = env.with_episode_offsets(episode_offset_sd(model, data_paths)?);
     }
+    Ok((env, data))
+}
+
+pub(crate) fn train_on(
+    model: &dyn TransitionModel,
+    data_paths: &[std::path::PathBuf],
+    init: Option<&PolicyFile>,
+    p: &RlTrainParams,
+    seed: u64,
+    tick: impl FnMut(usize),
+) -> anyhow::Result<Trained> {
+    let (env, data) = model_env(model, data_paths, p)?;
     let start_u = match (init, p.start) {
         (None, ActorStart::ModelConstant) => {
-            best_model_constant(&env, &data.starts, (u_lo, u_hi), p.sections, crate::seed::derive_seed(seed, "start"))
+            best_model_constant(&env, &data.starts, env.u_range, p.sections, crate::seed::derive_seed(seed, "start"))
         }
         _ => None,
     };
@@ -316,6 +330,8 @@ pub(crate) fn train_on(
         linear: p.linear,
         ..ac_params(p.task, p.gamma, p.alpha, p.beta, p.sigma_max, p.grid)
     };
+    // The NGnet covers the data box itself (the env's box is widened by the margin).
+    let (lo, hi) = state_box(&data.starts);
     let net = NgNet::new(lo, hi, ac.grid);
     let mut on = ModelStarts::new(&env, &data.starts);
     let (policy, curve) = train(&mut on, net, init, &ac, None, tick)?;
