@@ -37,9 +37,13 @@ pub fn bench_table(n: usize, d: usize) -> (Inputs, Vec<f64>) {
     (Inputs { n, d, data }, y)
 }
 
+/// The fit `gpc_train` makes by default: ℓ starts at √d (`gp::default_length_scale`), sf² at 1.
+/// `GP_BENCH_L0` overrides the start of ℓ (the bench measured ℓ₀ = 1 before).
 fn config(method: Method, d: usize) -> GpcConfig {
     let lik = if method == Method::Ep { Likelihood::Probit } else { Likelihood::Logit };
-    GpcConfig::new(method, lik, Kernel::new(KernelKind::SeIso, d, 1.0, 1.0, 0.0))
+    let l0 =
+        std::env::var("GP_BENCH_L0").ok().and_then(|v| v.parse().ok()).unwrap_or(gaitlab::gp::default_length_scale(d));
+    GpcConfig::new(method, lik, Kernel::new(KernelKind::SeIso, d, l0, 1.0, 0.0))
 }
 
 /// CPU seconds used by this process so far (all threads): on a shared,

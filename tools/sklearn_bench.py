@@ -2,7 +2,11 @@
 L-BFGS-B on log-hyperparameters) on the table of benches/gp.rs, rebuilt bit
 for bit with the same 64-bit LCG. Prints fit time and log marginal likelihood.
 
-    python3 tools/sklearn_bench.py [--n 1000] [--d 19] [--reps 3]
+    python3 tools/sklearn_bench.py [--n 1000] [--d 19] [--reps 3] [--l0 L]
+
+The kernel starts at sf² = 1 and length scale --l0, by default √d as in
+gpc_train and benches/gp.rs. For one-thread timings set
+OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1.
 """
 import argparse
 import time
@@ -35,6 +39,7 @@ def main():
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--d", type=int, default=19)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--l0", type=float, default=None)
     a = ap.parse_args()
     x, y = bench_table(a.n, a.d)
     try:
@@ -44,7 +49,7 @@ def main():
         pass
     times, cpus = [], []
     for _ in range(a.reps):
-        k = ConstantKernel(1.0) * RBF(1.0)
+        k = ConstantKernel(1.0) * RBF(a.l0 if a.l0 is not None else a.d ** 0.5)
         t0, c0 = time.perf_counter(), time.process_time()
         gpc = GaussianProcessClassifier(kernel=k).fit(x, y)
         times.append(time.perf_counter() - t0)

@@ -94,6 +94,17 @@ impl HyperBounds {
     }
 }
 
+/// The default start of an isotropic length-scale search on standardised
+/// inputs of dimension `d`: √d. Two standardised points are typically
+/// √(2d) apart, so with ℓ = √d a typical pair has r²/ℓ² ≈ 2, the middle of
+/// the kernel's range. With ℓ = 1 in, say, d = 19 every pair is ≈ e⁻¹⁹
+/// apart, the Gram matrix is nearly diagonal, and the search crawls through
+/// a flat region first: on `benches/gp.rs` (n = 1000, d = 19) Laplace needs
+/// 11 evaluations from √d against 20 from 1, to the same optimum.
+pub fn default_length_scale(d: usize) -> f64 {
+    (d.max(1) as f64).sqrt()
+}
+
 /// The given start plus `restarts` seeded random starts, each coordinate
 /// uniform within ±2 (a factor e² ≈ 7.4) of the given start, inside the bounds.
 pub fn restart_starts(theta0: &[f64], lo: &[f64], hi: &[f64], restarts: usize, seed: u64) -> Vec<Vec<f64>> {

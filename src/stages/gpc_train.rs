@@ -48,8 +48,8 @@ crate::stage_params! {
         likelihood: Likelihood = Likelihood::Probit, unit "";
         /// Covariance: `se_iso` (one length scale) or `se_ard` (one per feature, all starting at `length_scale`).
         kernel: GpcKernel = GpcKernel::SeIso, unit "";
-        /// Length scale ℓ: the start of the search, or the value used when `optimize = false`.
-        length_scale: f64 = 1.0, unit "standardised input units";
+        /// Length scale ℓ: the start of the search, or the value used when `optimize = false`; none = √(feature count) with `standardize` (see `gp::default_length_scale`), else 1.
+        length_scale: Option<f64> = None, unit "standardised input units";
         /// Signal variance sf² (a variance, not sf): start or fixed value.
         signal_variance: f64 = 1.0, unit "latent units²";
         /// Maximise the approximate log marginal likelihood over the hyperparameters (projected L-BFGS).
@@ -67,7 +67,7 @@ pub struct GpcTrain;
 
 impl Stage for GpcTrain {
     const KIND: &'static str = "gpc_train";
-    const VERSION: u32 = 4;
+    const VERSION: u32 = 5;
     const DOC: &'static str =
         "GP classifier (Laplace or EP) on one binary label: model, predictions, accuracy/LML/bits/Brier";
     type Params = GpcParams;
@@ -179,10 +179,10 @@ pub(crate) fn check_common(p: &GpcParams) -> Result<(), super::params::ParamErro
     if p.method == Method::Ep && p.likelihood == Likelihood::Logit {
         return err("likelihood", "method `ep` requires `likelihood = \"probit\"` (EP moments are closed-form only for the probit); use `laplace` for `logit`".into());
     }
-    if !(p.length_scale > 0.0 && p.length_scale.is_finite()) {
+    if let Some(ell) = p.length_scale.filter(|l| !(*l > 0.0 && l.is_finite())) {
         return err(
             "length_scale",
-            format!("invalid value {} for parameter `length_scale`: expected a positive number", p.length_scale),
+            format!("invalid value {ell} for parameter `length_scale`: expected a positive number"),
         );
     }
     if !(p.signal_variance > 0.0 && p.signal_variance.is_finite()) {
@@ -215,7 +215,8 @@ pub(crate) fn fit_classifier(
         GpcKernel::SeIso => KernelKind::SeIso,
         GpcKernel::SeArd => KernelKind::SeArd,
     };
-    let mut cfg = GpcConfig::new(p.method, p.likelihood, Kernel::new(kind, d, p.length_scale, p.signal_variance, 0.0));
+    let ell = p.length_scale.unwrap_or(if p.standardize { gp::default_length_scale(d) } else { 1.0 });
+    let mut cfg = GpcConfig::new(p.method, p.likelihood, Kernel::new(kind, d, ell, p.signal_variance, 0.0));
     cfg.optimize = p.optimize;
     cfg.restarts = p.restarts;
     cfg.seed = seed;
