@@ -204,7 +204,13 @@ fn profile(x: &Inputs, y: &[f64]) {
     eprintln!(
         "profile n={n}: laplace_gradient {:.2} ms (of it contract {:.2} ms)",
         ms(time(reps, || laplace::laplace_gradient(&kern, x, &k, &cold))),
-        ms(time(reps, || kern.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&cold.a, &cold.dlogp])))
+        ms(time(reps, || kern.contract_with_gram(
+            x,
+            Some(k.as_ref()),
+            Some(r.as_ref()),
+            &[&cold.a, &cold.dlogp],
+            None
+        )))
     );
     // EP.
     let eo = ep::EpOptions { site_tol: 1e-6, ..Default::default() };

@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::ep::{ep_fit_in, ep_gradient_in, EpOptions};
-use super::kernel::{Inputs, Kernel};
+use super::kernel::{sq_distances, Inputs, Kernel};
 use super::laplace::{laplace_gradient_and_sensitivity_in, laplace_mode_in, laplace_predict_latent, NewtonOptions};
 use super::likelihood::Likelihood;
 use super::linalg::{b_matrix, chol_in_place, Scratch};
@@ -127,10 +127,23 @@ fn evaluate(
     with_grad: bool,
     scratch: &mut Scratch,
 ) -> Result<Eval, GpError> {
-    let k = kernel.gram_in(x, scratch.gram.take());
+    let k = fit_gram(kernel, x, scratch);
     let out = evaluate_on(cfg, x, y, kernel, &k, warm, with_grad, scratch);
     scratch.gram = Some(k);
     out
+}
+
+/// The Gram matrix a fit uses, in `scratch.gram`'s buffer: for an
+/// isotropic kernel from the squared distances kept in `scratch` (computed
+/// on first use), else [`Kernel::gram_in`]. [`GpcModel`] refactors B with
+/// the same matrix.
+fn fit_gram(kernel: &Kernel, x: &Inputs, scratch: &mut Scratch) -> Mat<f64> {
+    if kernel.kind.is_ard() {
+        return kernel.gram_in(x, scratch.gram.take());
+    }
+    let buf = scratch.gram.take();
+    let d2 = scratch.sq_dist.get_or_insert_with(|| sq_distances(x));
+    kernel.gram_from_sq_dist(d2, buf)
 }
 
 /// [`evaluate`] on the Gram matrix `k` of `kernel`.
@@ -377,7 +390,7 @@ impl GpcModel {
     }
 
     fn refactor(&mut self) -> Result<(), GpError> {
-        let k = self.kernel.gram(&self.x_train);
+        let k = fit_gram(&self.kernel, &self.x_train, &mut Scratch::default());
         let mut b = b_matrix(&k, &self.sqrt_w, self.jitter);
         chol_in_place(&mut b, "gpc model B")?;
         self.l = Some(b);

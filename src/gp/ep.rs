@@ -430,7 +430,8 @@ pub fn ep_gradient_in(
             r[(i, j)] *= sw[i] * sw[j];
         }
     }
-    let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.b]);
+    let d2 = scratch.sq_dist.as_ref().map(|m| m.as_ref());
+    let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.b], d2);
     scratch.inverse = Some(r);
     (0..kernel.theta.len()).map(|j| 0.5 * dot(&post.b, &con.products[j][0]) - 0.5 * con.trace[j]).collect()
 }

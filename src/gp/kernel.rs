@@ -216,6 +216,35 @@ impl Kernel {
         k
     }
 
+    /// The Gram matrix of an isotropic kernel from the squared distances `d2`
+    /// of [`sq_distances`]: sf²·exp(−½ d²_ij/ℓ²), noise on the diagonal,
+    /// written into `buf` when it is n × n. The same matrix as
+    /// [`Kernel::gram`] up to the rounding of r² (its r² is the distance of
+    /// the scaled points), but without the O(n²d) distance pass, which a
+    /// hyperparameter search then does once instead of at every evaluation.
+    ///
+    /// # Panics
+    /// For an ARD kernel, or if `d2` is not square.
+    pub fn gram_from_sq_dist(&self, d2: &Mat<f64>, buf: Option<Mat<f64>>) -> Mat<f64> {
+        assert!(!self.kind.is_ard(), "gram_from_sq_dist is for isotropic kernels");
+        let n = d2.nrows();
+        assert_eq!(d2.ncols(), n, "sq_dist must be n × n");
+        let inv_l2 = (-2.0 * self.theta[0]).exp();
+        let sf2 = self.signal_variance();
+        let noise = self.noise_variance();
+        let mut k = super::linalg::square_buffer(buf, n);
+        k.par_col_iter_mut().enumerate().for_each(|(j, col)| {
+            let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
+            let src = d2.col(j).try_as_col_major().expect("owned matrices are column-major").as_slice();
+            for (v, r) in col[j..].iter_mut().zip(&src[j..]) {
+                *v = sf2 * (-0.5 * (r * inv_l2)).exp();
+            }
+            col[j] += noise;
+        });
+        super::linalg::symmetrize_from_lower(&mut k);
+        k
+    }
+
     /// k(X, x*) for one test point (noise excluded: latent covariance).
     pub fn cross(&self, x: &Inputs, xstar: &[f64]) -> Vec<f64> {
         let s = self.scales(x.d);
@@ -239,18 +268,22 @@ impl Kernel {
     /// complement) and ∂K_j·v for each v in `vecs`. One parallel pass over
     /// columns; per-column results are summed in column order (deterministic).
     pub fn contract(&self, x: &Inputs, m: Option<MatRef<'_, f64>>, vecs: &[&[f64]]) -> Contraction {
-        self.contract_with_gram(x, None, m, vecs)
+        self.contract_with_gram(x, None, m, vecs, None)
     }
 
     /// [`Kernel::contract`] given this kernel's Gram matrix `gram` = K(X, X)
     /// (as from [`Kernel::gram`]), whose entries are reused instead of
     /// recomputing the exponentials: the result is bit for bit the same.
+    /// For an isotropic kernel whose `gram` came from
+    /// [`Kernel::gram_from_sq_dist`], pass the same `sq_dist`: r² is then
+    /// read from it as that Gram matrix was (ARD kernels ignore it).
     pub fn contract_with_gram(
         &self,
         x: &Inputs,
         gram: Option<MatRef<'_, f64>>,
         m: Option<MatRef<'_, f64>>,
         vecs: &[&[f64]],
+        sq_dist: Option<MatRef<'_, f64>>,
     ) -> Contraction {
         let n = x.n;
         let d = x.d;
@@ -265,6 +298,10 @@ impl Kernel {
         if let Some(g) = gram {
             assert!(g.nrows() == n && g.ncols() == n, "gram must be n × n");
         }
+        if let Some(d2) = sq_dist {
+            assert!(d2.nrows() == n && d2.ncols() == n, "sq_dist must be n × n");
+        }
+        let inv_l2 = (-2.0 * self.theta[0]).exp();
         // Per column k: [trace_j for j in 0..p] then [(∂K_j v)_k for j, v].
         let per_col: Vec<Vec<f64>> = (0..n)
             .into_par_iter()
@@ -276,7 +313,15 @@ impl Kernel {
                 // Squared distances of column k, vectorised over points, summed over
                 // dimensions in the same order as a per-entry loop (same bits).
                 let mut r2c = vec![0.0; n];
-                sq_dist_col(&xt, n, d, k, 0, &mut r2c);
+                match sq_dist {
+                    Some(d2) if !ard => {
+                        let col = d2.col(k).try_as_col_major().expect("sq_dist must be column-major").as_slice();
+                        for (r, v) in r2c.iter_mut().zip(col) {
+                            *r = v * inv_l2;
+                        }
+                    }
+                    _ => sq_dist_col(&xt, n, d, k, 0, &mut r2c),
+                }
                 if let (false, false, Some(mc), Some(g)) = (ard, has_noise, mcol, gcol) {
                     // se_iso with M and K given: the generic loop below with its
                     // branches and index arithmetic resolved (same operations, in
@@ -357,6 +402,26 @@ impl Kernel {
 
 /// out[i − lo] = Σ_t (x_it − x_jt)² for points i ≥ lo, from dimension-major
 /// inputs `xt` (n points, d dims); summed over t in order, like a per-entry loop.
+/// ‖x_i − x_j‖² of the unscaled inputs, full n × n (exactly symmetric,
+/// zero diagonal), for [`Kernel::gram_from_sq_dist`] and
+/// [`Kernel::contract_with_gram`].
+pub fn sq_distances(x: &Inputs) -> Mat<f64> {
+    let (n, d) = (x.n, x.d);
+    let mut xt = vec![0.0; n * d];
+    for t in 0..d {
+        for i in 0..n {
+            xt[t * n + i] = x.data[i * d + t];
+        }
+    }
+    let mut out = Mat::<f64>::zeros(n, n);
+    out.par_col_iter_mut().enumerate().for_each(|(j, col)| {
+        let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
+        sq_dist_col(&xt, n, d, j, j, &mut col[j..]);
+    });
+    super::linalg::symmetrize_from_lower(&mut out);
+    out
+}
+
 fn sq_dist_col(xt: &[f64], n: usize, d: usize, j: usize, lo: usize, out: &mut [f64]) {
     debug_assert_eq!(out.len(), n - lo);
     out.fill(0.0);
@@ -434,11 +499,47 @@ pub(crate) mod tests {
                 }
             }
             let a = k.contract(&x, Some(m.as_ref()), &[&v]);
-            let b = k.contract_with_gram(&x, Some(g.as_ref()), Some(m.as_ref()), &[&v]);
+            let b = k.contract_with_gram(&x, Some(g.as_ref()), Some(m.as_ref()), &[&v], None);
             let bits = |c: &Contraction| {
                 c.trace.iter().chain(c.products.iter().flatten().flatten()).map(|t| t.to_bits()).collect::<Vec<_>>()
             };
             assert_eq!(bits(&a), bits(&b), "{:?}", k.kind);
+        }
+    }
+
+    #[test]
+    fn squared_distance_path_matches_the_scaled_one() {
+        // Isotropic kernels: the Gram matrix and contractions from the cached
+        // squared distances equal those from the scaled points up to rounding.
+        let x = random_inputs(70, 4, 31);
+        let d2 = sq_distances(&x);
+        let m = Mat::<f64>::from_fn(x.n, x.n, |i, j| ((i + j) as f64 * 0.37).sin());
+        let v: Vec<f64> = (0..x.n).map(|i| (i as f64 * 0.21).cos()).collect();
+        for k in
+            [Kernel::new(KernelKind::SeIso, 4, 0.7, 1.5, 0.0), Kernel::new(KernelKind::SeIsoNoise, 4, 1.3, 0.4, 0.1)]
+        {
+            let g = k.gram(&x);
+            let h = k.gram_from_sq_dist(&d2, None);
+            for j in 0..x.n {
+                assert_eq!(d2[(j, j)], 0.0);
+                for i in 0..x.n {
+                    assert_eq!(h[(i, j)].to_bits(), h[(j, i)].to_bits());
+                    assert!(
+                        (g[(i, j)] - h[(i, j)]).abs() <= 1e-14 * g[(i, j)].abs().max(1e-300),
+                        "{:?} ({i}, {j})",
+                        k.kind
+                    );
+                }
+            }
+            let a = k.contract(&x, Some(m.as_ref()), &[&v]);
+            let b = k.contract_with_gram(&x, Some(h.as_ref()), Some(m.as_ref()), &[&v], Some(d2.as_ref()));
+            let close = |p: f64, q: f64| (p - q).abs() <= 1e-12 * p.abs().max(1.0);
+            for j in 0..k.theta.len() {
+                assert!(close(a.trace[j], b.trace[j]), "{:?} trace {j}", k.kind);
+                for (p, q) in a.products[j][0].iter().zip(&b.products[j][0]) {
+                    assert!(close(*p, *q), "{:?} product {j}", k.kind);
+                }
+            }
         }
     }
 

@@ -24,7 +24,8 @@ use faer::Mat;
 use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
 use super::linalg::{
-    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, mat_t_vec, par, solve_lower, solve_lower_t, Scratch,
+    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, mat_t_vec, par, solve_llt_vec, solve_lower,
+    solve_lower_t, Scratch,
 };
 use super::GpError;
 
@@ -198,8 +199,7 @@ pub fn laplace_mode_in(
                 have_factor = true;
                 factorisations += 1;
                 let mut c = rhs;
-                solve_lower(&l, &mut c);
-                solve_lower_t(&l, &mut c);
+                solve_llt_vec(&l, &mut c);
                 c
             }
         };
@@ -290,7 +290,8 @@ pub fn laplace_gradient_and_sensitivity_in(
         }
     }
     let s2: Vec<f64> = (0..n).map(|j| 0.5 * post_var[j] * post.d3logp[j]).collect();
-    let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.a, &post.dlogp]);
+    let d2 = scratch.sq_dist.as_ref().map(|m| m.as_ref());
+    let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.a, &post.dlogp], d2);
     let out = (0..kernel.theta.len())
         .map(|j| {
             let s1 = 0.5 * dot(&post.a, &con.products[j][0]) - 0.5 * con.trace[j];
@@ -370,7 +371,9 @@ mod tests {
             }
             // A warm start from the mode converges at once to the same value.
             let q = laplace_mode(&k, &y, lik, Some(&p.a), NewtonOptions::default()).unwrap();
-            assert!((q.lml - p.lml).abs() < 1e-9, "{} vs {}", q.lml, p.lml);
+            // Newton stops on a change of Ψ below 1e-10; Ψ is stationary at the
+            // mode but log|B| is not, so the likelihood is good to ~1e-8, not 1e-10.
+            assert!((q.lml - p.lml).abs() < 1e-8, "{} vs {}", q.lml, p.lml);
             assert!(q.newton_iterations <= 2);
         }
     }

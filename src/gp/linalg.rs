@@ -215,6 +215,10 @@ pub struct Scratch {
     pub l_inv: Option<Mat<f64>>,
     /// (L Lᵀ)⁻¹ or a scaled copy of it (zeroed before use).
     pub inverse: Option<Mat<f64>>,
+    /// Squared distances of the inputs (isotropic kernels; see
+    /// `Kernel::gram_from_sq_dist`): the same for every evaluation of a
+    /// search, so computed once. When set, the gradients read r² from it.
+    pub sq_dist: Option<Mat<f64>>,
 }
 
 /// `m` if it is an n × n matrix (contents as they are), else a new zero matrix.
@@ -315,14 +319,31 @@ pub fn symmetrize_from_lower(a: &mut Mat<f64>) {
 }
 
 /// y = Aᵀ x, i.e. y_j = (column j)·x; parallel over j. For symmetric A this is A x.
+/// Each dot product is summed in [`dot_lanes`]' fixed order.
 pub fn mat_t_vec(a: MatRef<'_, f64>, x: &[f64]) -> Vec<f64> {
     (0..a.ncols())
         .into_par_iter()
-        .map(|j| {
-            let c = a.col(j).try_as_col_major().expect("column-major matrix").as_slice();
-            c.iter().zip(x).map(|(a, b)| a * b).sum()
-        })
+        .map(|j| dot_lanes(a.col(j).try_as_col_major().expect("column-major matrix").as_slice(), x))
         .collect()
+}
+
+/// a·b summed in eight interleaved partial sums (element i into sum i mod 8,
+/// the sums then added pairwise, the tail last): a fixed order, so the
+/// result does not depend on the thread count, but one the compiler can
+/// vectorise, unlike [`dot`]'s single running sum (about a tenth of a
+/// Laplace fit at n = 1000 went to the matrix–vector products).
+pub fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (ha, ta) = a[..n].split_at(n - n % 8);
+    let (hb, tb) = b[..n].split_at(n - n % 8);
+    let mut acc = [0.0f64; 8];
+    for (ca, cb) in ha.chunks_exact(8).zip(hb.chunks_exact(8)) {
+        for l in 0..8 {
+            acc[l] += ca[l] * cb[l];
+        }
+    }
+    let s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    s + ta.iter().zip(tb).map(|(x, y)| x * y).sum::<f64>()
 }
 
 /// y = A x with rows in parallel blocks, each summing over columns in order.

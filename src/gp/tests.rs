@@ -214,7 +214,13 @@ fn reused_buffers_give_the_same_bits_whatever_they_held() {
     let y = labels(&x);
     let n = x.n;
     let junk = || Mat::<f64>::from_fn(n, n, |i, j| ((i * 31 + j * 7) % 13) as f64 - 6.5);
-    let dirty = || Scratch { factor: Some(junk()), gram: Some(junk()), l_inv: Some(junk()), inverse: Some(junk()) };
+    let dirty = || Scratch {
+        factor: Some(junk()),
+        gram: Some(junk()),
+        l_inv: Some(junk()),
+        inverse: Some(junk()),
+        sq_dist: None,
+    };
     let bits = |v: &[f64]| v.iter().map(|t| t.to_bits()).collect::<Vec<_>>();
     let kern = Kernel::new(KernelKind::SeArd, 3, 0.9, 4.0, 0.0);
     let k = kern.gram(&x);
