@@ -250,26 +250,33 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         )
     } else {
         let (lo, hi) = cfg.bounds.for_kernel(&cfg.kernel, x.d);
-        // During the search EP sites are converged to 1e-5 (enough for the
-        // gradient the optimiser needs); the final evaluation uses `cfg.ep`.
-        let mut search_cfg = cfg.clone();
-        search_cfg.ep.site_tol = cfg.ep.site_tol.max(1e-6);
-        let search_cfg = search_cfg;
+        // During the search EP sites are converged to 1e-6 times the largest
+        // gradient component of the previous evaluation, within [1e-6, 1e-4]
+        // (1e-4 at a restart's first evaluation): far from the optimum the
+        // optimiser needs the gradient's direction, not its last digits, and
+        // log Z, stationary in the sites, is accurate to about the square of
+        // the site error. Near the optimum this is 1e-6; the final
+        // evaluation uses `cfg.ep`.
+        let search_tol = cfg.ep.site_tol.max(1e-6);
+        let search_cfg = RefCell::new(cfg.clone());
         let mut best: Option<(f64, Vec<f64>, usize, StopReason, Warm)> = None;
         // The n × n buffers every evaluation reuses (the previous factor of B among them).
         let scratch = RefCell::new(Scratch::default());
         let (mut evaluations, mut iterations) = (0, 0);
         for (r, start) in restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed).into_iter().enumerate() {
             let warm = RefCell::new(Warm::None);
+            search_cfg.borrow_mut().ep.site_tol = search_tol.max(1e-4);
             let inner_cell = RefCell::new(0usize);
             // Each restart begins cold: no previous factor (for large n it would precondition).
             scratch.borrow_mut().factor = None;
             let obj = |theta: &[f64]| -> (f64, Vec<f64>) {
                 let k = Kernel { kind: cfg.kernel.kind, theta: theta.to_vec() };
                 let w = warm.borrow().clone();
-                let result = evaluate(&search_cfg, x, y, &k, &w, true, &mut scratch.borrow_mut());
+                let result = evaluate(&search_cfg.borrow(), x, y, &k, &w, true, &mut scratch.borrow_mut());
                 match result {
                     Ok(e) => {
+                        let g_max = e.grad.as_deref().unwrap_or_default().iter().fold(0.0f64, |m, g| m.max(g.abs()));
+                        search_cfg.borrow_mut().ep.site_tol = (1e-6 * g_max).clamp(search_tol, search_tol.max(1e-4));
                         *inner_cell.borrow_mut() += e.inner;
                         *warm.borrow_mut() = e.warm;
                         scratch.borrow_mut().factor = Some(e.l);
