@@ -388,6 +388,26 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn dot_lanes_is_the_dot_product_in_a_fixed_order() {
+        // Small integers: every partial sum is exact, so any order gives the
+        // same value; lengths around the lane width cover the tail.
+        for n in [0, 1, 7, 8, 9, 16, 31, 1000] {
+            let a: Vec<f64> = (0..n).map(|i| ((i * 7) % 11) as f64 - 5.0).collect();
+            let b: Vec<f64> = (0..n).map(|i| ((i * 3) % 13) as f64 - 6.0).collect();
+            assert_eq!(dot_lanes(&a, &b), dot(&a, &b), "n = {n}");
+        }
+        // Random values: the running sum's value up to rounding, and the
+        // same bits when reached through mat_t_vec.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let a: Vec<f64> = (0..1003).map(|_| rng.random::<f64>() - 0.5).collect();
+        let b: Vec<f64> = (0..1003).map(|_| rng.random::<f64>() - 0.5).collect();
+        let (x, y) = (dot_lanes(&a, &b), dot(&a, &b));
+        assert!((x - y).abs() < 1e-12 * a.iter().zip(&b).map(|(p, q)| (p * q).abs()).sum::<f64>());
+        let m = mat_t_vec(Mat::from_fn(1003, 1, |i, _| a[i]).as_ref(), &b);
+        assert_eq!(m[0].to_bits(), x.to_bits());
+    }
+
+    #[test]
     fn cholesky_solves_and_inverse() {
         for (n, seed) in [(1, 1), (5, 2), (40, 3), (130, 4)] {
             let a = random_spd(n, seed);
