@@ -174,16 +174,7 @@ impl Kernel {
     /// Scaled inputs stored dimension by dimension (entry t·n + i is point i's
     /// coordinate t times s_t), so that loops over points vectorise.
     fn scaled_by_dim(&self, x: &Inputs) -> Vec<f64> {
-        let (n, d) = (x.n, x.d);
-        let s = self.scales(d);
-        let mut out = vec![0.0; n * d];
-        for (t, st) in s.iter().enumerate() {
-            let o = &mut out[t * n..(t + 1) * n];
-            for (i, v) in o.iter_mut().enumerate() {
-                *v = x.data[i * d + t] * st;
-            }
-        }
-        out
+        by_dim(x, &self.scales(x.d))
     }
 
     /// The Gram matrix K(X, X), noise on the diagonal included. The lower
@@ -197,23 +188,16 @@ impl Kernel {
     /// [`Kernel::gram`] written into `buf` when it is n × n (every entry is
     /// overwritten: same bits), else into a new matrix.
     pub fn gram_in(&self, x: &Inputs, buf: Option<Mat<f64>>) -> Mat<f64> {
-        let n = x.n;
-        let d = x.d;
+        let (n, d) = (x.n, x.d);
         let xt = self.scaled_by_dim(x);
-        let sf2 = self.signal_variance();
-        let noise = self.noise_variance();
-        let mut k = super::linalg::square_buffer(buf, n);
-        k.par_col_iter_mut().enumerate().for_each(|(j, col)| {
-            let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
-            let low = &mut col[j..];
+        let (sf2, noise) = (self.signal_variance(), self.noise_variance());
+        symmetric_by_columns(super::linalg::square_buffer(buf, n), |j, low| {
             sq_dist_col(&xt, n, d, j, j, low);
             for v in low.iter_mut() {
                 *v = sf2 * (-0.5 * *v).exp();
             }
-            col[j] += noise;
-        });
-        super::linalg::symmetrize_from_lower(&mut k);
-        k
+            low[0] += noise;
+        })
     }
 
     /// The Gram matrix of an isotropic kernel from the squared distances `d2`
@@ -230,19 +214,14 @@ impl Kernel {
         let n = d2.nrows();
         assert_eq!(d2.ncols(), n, "sq_dist must be n × n");
         let inv_l2 = (-2.0 * self.theta[0]).exp();
-        let sf2 = self.signal_variance();
-        let noise = self.noise_variance();
-        let mut k = super::linalg::square_buffer(buf, n);
-        k.par_col_iter_mut().enumerate().for_each(|(j, col)| {
-            let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
-            let src = d2.col(j).try_as_col_major().expect("owned matrices are column-major").as_slice();
-            for (v, r) in col[j..].iter_mut().zip(&src[j..]) {
+        let (sf2, noise) = (self.signal_variance(), self.noise_variance());
+        symmetric_by_columns(super::linalg::square_buffer(buf, n), |j, low| {
+            let src = &d2.col(j).try_as_col_major().expect("owned matrices are column-major").as_slice()[j..];
+            for (v, r) in low.iter_mut().zip(src) {
                 *v = sf2 * (-0.5 * (r * inv_l2)).exp();
             }
-            col[j] += noise;
-        });
-        super::linalg::symmetrize_from_lower(&mut k);
-        k
+            low[0] += noise;
+        })
     }
 
     /// k(X, x*) for one test point (noise excluded: latent covariance).
@@ -301,7 +280,8 @@ impl Kernel {
         if let Some(d2) = sq_dist {
             assert!(d2.nrows() == n && d2.ncols() == n, "sq_dist must be n × n");
         }
-        let inv_l2 = (-2.0 * self.theta[0]).exp();
+        // 1/ℓ², for r² = ‖x_i − x_k‖²/ℓ² read from `sq_dist` (isotropic kernels).
+        let inv_l2 = if ard { f64::NAN } else { (-2.0 * self.theta[0]).exp() };
         // Per column k: [trace_j for j in 0..p] then [(∂K_j v)_k for j, v].
         let per_col: Vec<Vec<f64>> = (0..n)
             .into_par_iter()
@@ -407,19 +387,35 @@ impl Kernel {
 /// [`Kernel::contract_with_gram`].
 pub fn sq_distances(x: &Inputs) -> Mat<f64> {
     let (n, d) = (x.n, x.d);
-    let mut xt = vec![0.0; n * d];
-    for t in 0..d {
-        for i in 0..n {
-            xt[t * n + i] = x.data[i * d + t];
+    let xt = by_dim(x, &vec![1.0; d]);
+    symmetric_by_columns(Mat::<f64>::zeros(n, n), |j, low| sq_dist_col(&xt, n, d, j, j, low))
+}
+
+/// Inputs stored dimension by dimension, coordinate t multiplied by s_t
+/// (entry t·n + i is point i's), so that loops over points vectorise.
+fn by_dim(x: &Inputs, s: &[f64]) -> Vec<f64> {
+    let (n, d) = (x.n, x.d);
+    let mut out = vec![0.0; n * d];
+    for (t, st) in s.iter().enumerate() {
+        let o = &mut out[t * n..(t + 1) * n];
+        for (i, v) in o.iter_mut().enumerate() {
+            *v = x.data[i * d + t] * st;
         }
     }
-    let mut out = Mat::<f64>::zeros(n, n);
-    out.par_col_iter_mut().enumerate().for_each(|(j, col)| {
-        let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
-        sq_dist_col(&xt, n, d, j, j, &mut col[j..]);
-    });
-    super::linalg::symmetrize_from_lower(&mut out);
     out
+}
+
+/// A symmetric matrix in `m` (n × n): `fill(j, low)` writes column j from
+/// the diagonal down (`low[0]` is entry (j, j)), columns in parallel, then
+/// the lower triangle is mirrored. Each entry is computed on its own, so the
+/// result does not depend on the thread count.
+fn symmetric_by_columns(mut m: Mat<f64>, fill: impl Fn(usize, &mut [f64]) + Sync) -> Mat<f64> {
+    m.par_col_iter_mut().enumerate().for_each(|(j, col)| {
+        let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
+        fill(j, &mut col[j..]);
+    });
+    super::linalg::symmetrize_from_lower(&mut m);
+    m
 }
 
 fn sq_dist_col(xt: &[f64], n: usize, d: usize, j: usize, lo: usize, out: &mut [f64]) {

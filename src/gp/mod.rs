@@ -100,7 +100,8 @@ impl HyperBounds {
 /// the kernel's range. With ℓ = 1 in, say, d = 19 every pair is ≈ e⁻¹⁹
 /// apart, the Gram matrix is nearly diagonal, and the search crawls through
 /// a flat region first: on `benches/gp.rs` (n = 1000, d = 19) Laplace needs
-/// 11 evaluations from √d against 20 from 1, to the same optimum.
+/// 15 evaluations from √d against 20 from 1, EP 18 against 20, to the same
+/// optima (`GP_BENCH_REPORT=1`, with and without `GP_BENCH_L0=1`).
 pub fn default_length_scale(d: usize) -> f64 {
     (d.max(1) as f64).sqrt()
 }
