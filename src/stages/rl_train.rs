@@ -33,7 +33,7 @@
 //! actor's mean) and `episode_offsets` (persistent per-episode offsets on
 //! the model). Neither lowered the stepping error at iteration 3 by more
 //! than the seeds' spread, and on walking both lost speed or fell. The
-//! reason shows in `tests/model_policy_ranking.rs`: the GP model ranks the
+//! reason shows in `examples/model_policy_ranking.rs`: the GP model ranks the
 //! hand-made law's gains differently from the simulator (its best gain on
 //! θ_roll is about −0.5, the simulator's −1), so a learner that finds the
 //! model's optimum cannot reach the simulator's.
@@ -282,7 +282,7 @@ pub(crate) struct Trained {
 /// The model environment `rl_train` trains on, with the data it is built
 /// from: start states and the NGnet box from `data_paths` (rows without a
 /// fall), the action range of the data within the task's, the exit reward,
-/// and per-episode offsets if `p.episode_offsets`. `tests/model_policy_ranking.rs`
+/// and per-episode offsets if `p.episode_offsets`. `examples/model_policy_ranking.rs`
 /// scores policies on exactly this environment.
 pub fn model_env<'m>(
     model: &'m dyn TransitionModel,

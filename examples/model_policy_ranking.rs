@@ -1,4 +1,5 @@
-//! Dev diagnostic, ignored by default: how a GP model ranks policies.
+//! Dev diagnostic (an example, not a test: it prints, it asserts nothing):
+//! how a GP model ranks policies.
 //! It runs each policy on the model environment `rl_train` builds
 //! ([`model_env`] with its default parameters; optionally per-episode offsets)
 //! and prints the mean model return over 400 episodes with common random
@@ -11,7 +12,7 @@
 //! GP_TASK=stepping GP_MODEL=datasets/step_e3kb4_gp3@100/model.json \
 //!   GP_DATA=datasets/step_data1@100/transitions.parquet,datasets/step_e3kb4_data2@100/transitions.parquet,datasets/step_e3kb4_data3@100/transitions.parquet \
 //!   GP_POLICIES=datasets/step_e3kb4_rl3@100/policy.json [GP_OFFSETS=1] [GP_ABS=1] \
-//!   cargo test --release --test model_policy_ranking -- --ignored --nocapture
+//!   cargo run --release --example model_policy_ranking
 //! ```
 //! `GP_OFFSETS=1` adds `rl_train`'s per-episode offsets (`GP_OFFSETS=2`: twice their sd); `GP_ABS=1` scores
 //! −|θ_roll − θ_d| instead of the squared error (stepping).
@@ -25,9 +26,7 @@ fn var(name: &str) -> String {
     std::env::var(name).unwrap_or_else(|_| panic!("set {name} (see the file's doc)"))
 }
 
-#[test]
-#[ignore]
-fn model_policy_ranking() {
+fn main() {
     let task = if var("GP_TASK") == "walking" { Task::Walking } else { Task::Stepping };
     let model = gaitlab::rl::model::load_model(std::path::Path::new(&var("GP_MODEL"))).unwrap();
     let data: Vec<std::path::PathBuf> = var("GP_DATA").split(',').map(Into::into).collect();
