@@ -35,7 +35,7 @@ use super::kernel::{Inputs, Kernel};
 use super::laplace::posterior_variance_diag;
 use super::linalg::{
     chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, inverse_from_chol_inverse_into, lower_buffer,
-    mat_t_vec, par, solve_llt_vec, square_buffer, Scratch,
+    mat_t_vec, par, scale_rows_and_cols, solve_llt_vec, square_buffer, Scratch,
 };
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
 use super::GpError;
@@ -425,11 +425,7 @@ pub fn ep_gradient_in(
     } else {
         inverse_from_chol_fast_in(&post.l, scratch)
     };
-    for j in 0..n {
-        for i in 0..n {
-            r[(i, j)] *= sw[i] * sw[j];
-        }
-    }
+    scale_rows_and_cols(&mut r, sw);
     let d2 = scratch.sq_dist.as_ref().map(|m| m.as_ref());
     let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.b], d2);
     scratch.inverse = Some(r);

@@ -19,6 +19,7 @@
 //! the columns without storing any ∂K_j, so memory stays at O(n²) for
 //! any number of hyperparameters.
 
+use super::linalg::dot_lanes;
 use faer::{Mat, MatRef};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -252,7 +253,9 @@ impl Kernel {
 
     /// [`Kernel::contract`] given this kernel's Gram matrix `gram` = K(X, X)
     /// (as from [`Kernel::gram`]), whose entries are reused instead of
-    /// recomputing the exponentials: the result is bit for bit the same.
+    /// recomputing the exponentials: the same sums, up to rounding (se_iso
+    /// sums each column in eight lanes, see [`dot_lanes`]; the other kinds
+    /// give the same bits).
     /// For an isotropic kernel whose `gram` came from
     /// [`Kernel::gram_from_sq_dist`], pass the same `sq_dist`: r² is then
     /// read from it as that Gram matrix was (ARD kernels ignore it).
@@ -303,28 +306,20 @@ impl Kernel {
                     _ => sq_dist_col(&xt, n, d, k, 0, &mut r2c),
                 }
                 if let (false, false, Some(mc), Some(g)) = (ard, has_noise, mcol, gcol) {
-                    // se_iso with M and K given: the generic loop below with its
-                    // branches and index arithmetic resolved (same operations, in
-                    // the same order, so the same bits), a few times faster.
-                    let (mut t0, mut t1) = (0.0, 0.0);
-                    let (d0, d1) = out[p..].split_at_mut(nv);
-                    for i in 0..n {
-                        let r2 = r2c[i];
-                        let kse = if i != k { g[i] } else { sf2 * (-0.5 * r2).exp() };
-                        let dk0 = kse * r2;
-                        if i >= k {
-                            let w = if i == k { 1.0 } else { 2.0 } * mc[i];
-                            t0 += w * dk0;
-                            t1 += w * kse;
-                        }
-                        for (v, vec) in vecs.iter().enumerate() {
-                            let vi = vec[i];
-                            d0[v] += dk0 * vi;
-                            d1[v] += kse * vi;
-                        }
+                    // se_iso with M and K given: ∂K/∂log ℓ = K∘r², ∂K/∂log sf² = K, so
+                    // every sum is a dot product over the column, in eight fixed lanes
+                    // (vectorised, the same whatever the thread count). The traces read
+                    // M's lower triangle only: twice the part below the diagonal plus it.
+                    let mut kc = g.to_vec();
+                    kc[k] = sf2; // sf²·e⁰: K's own entry without anything added to its diagonal
+                    let kr: Vec<f64> = kc.iter().zip(&r2c).map(|(a, b)| a * b).collect();
+                    let below = k + 1..n;
+                    out[0] = 2.0 * dot_lanes(&kr[below.clone()], &mc[below.clone()]) + kr[k] * mc[k];
+                    out[1] = 2.0 * dot_lanes(&kc[below.clone()], &mc[below]) + kc[k] * mc[k];
+                    for (v, vec) in vecs.iter().enumerate() {
+                        out[p + v] = dot_lanes(&kr, vec);
+                        out[p + nv + v] = dot_lanes(&kc, vec);
                     }
-                    out[0] = t0;
-                    out[1] = t1;
                     return out;
                 }
                 let mut dk = vec![0.0; p];
@@ -496,10 +491,17 @@ pub(crate) mod tests {
             }
             let a = k.contract(&x, Some(m.as_ref()), &[&v]);
             let b = k.contract_with_gram(&x, Some(g.as_ref()), Some(m.as_ref()), &[&v], None);
-            let bits = |c: &Contraction| {
-                c.trace.iter().chain(c.products.iter().flatten().flatten()).map(|t| t.to_bits()).collect::<Vec<_>>()
+            let all = |c: &Contraction| {
+                c.trace.iter().chain(c.products.iter().flatten().flatten()).copied().collect::<Vec<_>>()
             };
-            assert_eq!(bits(&a), bits(&b), "{:?}", k.kind);
+            for (p, q) in all(&a).iter().zip(all(&b)) {
+                if k.kind == KernelKind::SeIso {
+                    // Summed in lanes instead of in order: equal up to rounding.
+                    assert!((p - q).abs() <= 1e-13 * p.abs().max(1.0), "{:?}: {p} vs {q}", k.kind);
+                } else {
+                    assert_eq!(p.to_bits(), q.to_bits(), "{:?}", k.kind);
+                }
+            }
         }
     }
 

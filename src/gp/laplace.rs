@@ -24,8 +24,8 @@ use faer::Mat;
 use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
 use super::linalg::{
-    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, mat_t_vec, par, solve_llt_vec, solve_lower,
-    solve_lower_t, Scratch,
+    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, mat_t_vec, par, scale_rows_and_cols, solve_llt_vec,
+    solve_lower, solve_lower_t, Scratch,
 };
 use super::GpError;
 
@@ -284,11 +284,7 @@ pub fn laplace_gradient_and_sensitivity_in(
     let mut r = inverse_from_chol_fast_in(&post.l, scratch);
     let binv_diag: Vec<f64> = (0..n).map(|i| r[(i, i)]).collect();
     let post_var = posterior_variance_diag(k, sw, &post.l, &binv_diag);
-    for j in 0..n {
-        for i in 0..n {
-            r[(i, j)] *= sw[i] * sw[j];
-        }
-    }
+    scale_rows_and_cols(&mut r, sw);
     let s2: Vec<f64> = (0..n).map(|j| 0.5 * post_var[j] * post.d3logp[j]).collect();
     let d2 = scratch.sq_dist.as_ref().map(|m| m.as_ref());
     let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.a, &post.dlogp], d2);

@@ -302,6 +302,19 @@ pub fn inverse_from_chol_inverse_into(l_inv: &Mat<f64>, mut out: Mat<f64>) -> Ma
     out
 }
 
+/// M ← S M S for S = diag(`s`): entry (i, j) times s_i·s_j, columns in
+/// parallel (the same bits as the entry-by-entry loop, without its index checks).
+pub fn scale_rows_and_cols(m: &mut Mat<f64>, s: &[f64]) {
+    assert!(m.nrows() == s.len() && m.ncols() == s.len(), "scale_rows_and_cols: m must be n × n");
+    m.par_col_iter_mut().enumerate().for_each(|(j, col)| {
+        let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
+        let sj = s[j];
+        for (v, si) in col.iter_mut().zip(s) {
+            *v *= si * sj;
+        }
+    });
+}
+
 /// Copies the strict lower triangle onto the upper one, in square tiles so
 /// that both the reads and the strided writes stay in cache.
 pub fn symmetrize_from_lower(a: &mut Mat<f64>) {

@@ -13,8 +13,9 @@
 //!    x(t) = P(x + t d); a non-finite objective counts as a failed step, so
 //!    an evaluation that breaks down (e.g. EP on separable data far out)
 //!    shrinks the step instead of crashing.
-//! 4. Stop on a small projected gradient, a small relative change of f,
-//!    or the iteration / evaluation limits. The reason is reported.
+//! 4. Stop on a small projected gradient, a small relative change of f
+//!    (made, or predicted by the quasi-Newton model for the next step), or
+//!    the iteration / evaluation limits. The reason is reported.
 //!
 //! Bounds also make separable-data classification end cleanly: the signal
 //! variance runs to its upper bound, becomes active, and the method stops.
@@ -155,6 +156,15 @@ where
             d = pg.iter().map(|v| -v).collect();
             s_hist.clear();
             y_hist.clear();
+        }
+        // The quasi-Newton model predicts a decrease of about −gᵀd/2 for the
+        // full step: below the function tolerance there is nothing left to
+        // gain that the tolerance would count, and near the optimum the
+        // objective's own rounding (an inner solve's last digits) would only
+        // send the line search into a string of rejected steps.
+        if !s_hist.is_empty() && -0.5 * dot(&g, &d) < opts.ftol * fx.abs().max(1.0) {
+            stop = StopReason::FunctionChange;
+            break;
         }
         let mut t = if s_hist.is_empty() { (1.0 / pg_norm).min(1.0) } else { 1.0 };
         let mut accepted = None;
