@@ -242,6 +242,13 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         return Err(GpError::Invalid("ep supports the probit likelihood only (got logit)".into()));
     }
     let mut inner = 0usize;
+    // The n × n buffers every evaluation reuses (the previous factor of B
+    // among them), the final one included.
+    let scratch = RefCell::new(Scratch::default());
+    // Laplace: the search's own evaluation at the optimum (its posterior
+    // is the fit's; its factor of B is left in `scratch.factor`), when the
+    // last evaluation of the best start was at the point the search returned.
+    let mut at_optimum: Option<(Eval, Mat<f64>)> = None;
     let (kernel, report, warm) = if !cfg.optimize {
         (
             cfg.kernel.clone(),
@@ -260,11 +267,11 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         let search_tol = cfg.ep.site_tol.max(1e-6);
         let search_cfg = RefCell::new(cfg.clone());
         let mut best: Option<(f64, Vec<f64>, usize, StopReason, Warm)> = None;
-        // The n × n buffers every evaluation reuses (the previous factor of B among them).
-        let scratch = RefCell::new(Scratch::default());
         let (mut evaluations, mut iterations) = (0, 0);
         for (r, start) in restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed).into_iter().enumerate() {
             let warm = RefCell::new(Warm::None);
+            // The last evaluation: its θ and everything but its factor (which goes to `scratch`).
+            let last: RefCell<Option<(Vec<f64>, Eval)>> = RefCell::new(None);
             search_cfg.borrow_mut().ep.site_tol = search_tol.max(1e-4);
             let inner_cell = RefCell::new(0usize);
             // Each restart begins cold: no previous factor (for large n it would precondition).
@@ -274,15 +281,20 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
                 let w = warm.borrow().clone();
                 let result = evaluate(&search_cfg.borrow(), x, y, &k, &w, true, &mut scratch.borrow_mut());
                 match result {
-                    Ok(e) => {
+                    Ok(mut e) => {
                         let g_max = e.grad.as_deref().unwrap_or_default().iter().fold(0.0f64, |m, g| m.max(g.abs()));
                         search_cfg.borrow_mut().ep.site_tol = (1e-6 * g_max).clamp(search_tol, search_tol.max(1e-4));
                         *inner_cell.borrow_mut() += e.inner;
-                        *warm.borrow_mut() = e.warm;
-                        scratch.borrow_mut().factor = Some(e.l);
-                        (-e.lml, e.grad.unwrap_or_default().iter().map(|g| -g).collect())
+                        *warm.borrow_mut() = e.warm.clone();
+                        scratch.borrow_mut().factor = Some(std::mem::replace(&mut e.l, Mat::new()));
+                        let out = (-e.lml, e.grad.as_deref().unwrap_or_default().iter().map(|g| -g).collect());
+                        *last.borrow_mut() = Some((theta.to_vec(), e));
+                        out
                     }
-                    Err(_) => (f64::INFINITY, vec![f64::NAN; theta.len()]),
+                    Err(_) => {
+                        *last.borrow_mut() = None;
+                        (f64::INFINITY, vec![f64::NAN; theta.len()])
+                    }
                 }
             };
             let res = minimize(obj, &start, &lo, &hi, &cfg.opt);
@@ -290,6 +302,12 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
             iterations += res.iterations;
             inner += *inner_cell.borrow();
             if res.f.is_finite() && best.as_ref().is_none_or(|b| res.f < b.0) {
+                at_optimum = match last.into_inner() {
+                    Some((theta, e)) if cfg.method == Method::Laplace && theta == res.x => {
+                        scratch.borrow_mut().factor.take().map(|l| (e, l))
+                    }
+                    _ => None,
+                };
                 best = Some((res.f, res.x, r, res.stop, warm.into_inner()));
             }
         }
@@ -297,8 +315,18 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
             best.ok_or_else(|| GpError::NonFinite { what: "approximate marginal likelihood at every start".into() })?;
         (Kernel { kind: cfg.kernel.kind, theta }, FitReport { evaluations, iterations, stop, best_start }, warm)
     };
-    let e = evaluate(cfg, x, y, &kernel, &warm, false, &mut Scratch::default())?;
-    inner += e.inner;
+    let e = match at_optimum {
+        // The same configuration and hyperparameters: evaluating again would repeat it.
+        Some((mut e, l)) => {
+            e.l = l;
+            e
+        }
+        None => {
+            let e = evaluate(cfg, x, y, &kernel, &warm, false, &mut scratch.borrow_mut())?;
+            inner += e.inner;
+            e
+        }
+    };
     Ok(GpcFit {
         kernel,
         lml: e.lml,

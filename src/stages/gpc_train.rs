@@ -67,7 +67,7 @@ pub struct GpcTrain;
 
 impl Stage for GpcTrain {
     const KIND: &'static str = "gpc_train";
-    const VERSION: u32 = 6;
+    const VERSION: u32 = 7;
     const DOC: &'static str =
         "GP classifier (Laplace or EP) on one binary label: model, predictions, accuracy/LML/bits/Brier";
     type Params = GpcParams;

@@ -67,7 +67,7 @@ pub struct GprTrain;
 
 impl Stage for GprTrain {
     const KIND: &'static str = "gpr_train";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str =
         "GP regression, one GP per target (ARD SE + noise): model, test predictions, RMSE/NLPD vs least squares";
     type Params = GprParams;
