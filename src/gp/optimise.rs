@@ -261,4 +261,23 @@ mod tests {
         let r = minimize(f, &[0.0], &[0.0], &[1e3], &OptOptions::default());
         assert!(r.f.is_finite() && r.x[0] <= 50.0, "{r:?}");
     }
+
+    #[test]
+    fn stops_when_the_model_predicts_less_than_the_tolerance_on_a_noisy_objective() {
+        // A quadratic whose value and gradient carry last-digit noise, as a
+        // GP objective computed through an inner solve does: near the optimum
+        // no step passes Armijo's test by more than the noise, so without the
+        // predicted-decrease stop the line search would burn its 40 trials
+        // per iteration and end on `LineSearch`.
+        let f = |x: &[f64]| {
+            let wobble = (1e7 * (x[0] + 2.0 * x[1])).sin();
+            let v = 100.0 * ((x[0] - 1.0).powi(2) + (x[1] - 2.0).powi(2)) + 1e-9 * wobble;
+            let g = vec![200.0 * (x[0] - 1.0) + 3e-5 * wobble, 200.0 * (x[1] - 2.0) - 3e-5 * wobble];
+            (v, g)
+        };
+        let r = minimize(f, &[0.0, 0.0], &[-5.0, -5.0], &[5.0, 5.0], &OptOptions::default());
+        assert_eq!(r.stop, StopReason::FunctionChange, "{r:?}");
+        assert!(r.evaluations < 20, "{r:?}");
+        assert!((r.x[0] - 1.0).abs() < 1e-5 && (r.x[1] - 2.0).abs() < 1e-5, "{r:?}");
+    }
 }
