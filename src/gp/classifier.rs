@@ -267,6 +267,8 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         let search_tol = cfg.ep.site_tol.max(1e-6);
         let search_cfg = RefCell::new(cfg.clone());
         let mut best: Option<(f64, Vec<f64>, usize, StopReason, Warm)> = None;
+        // The best start's last factor of B, when `at_optimum` did not take it.
+        let mut best_factor: Option<Mat<f64>> = None;
         let (mut evaluations, mut iterations) = (0, 0);
         for (r, start) in restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed).into_iter().enumerate() {
             let warm = RefCell::new(Warm::None);
@@ -302,17 +304,25 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
             iterations += res.iterations;
             inner += *inner_cell.borrow();
             if res.f.is_finite() && best.as_ref().is_none_or(|b| res.f < b.0) {
+                // Reused only if Newton converged there (a mode cut short at
+                // `max_iter` is what a warm re-evaluation would refine).
                 at_optimum = match last.into_inner() {
-                    Some((theta, e)) if cfg.method == Method::Laplace && theta == res.x => {
+                    Some((theta, e))
+                        if cfg.method == Method::Laplace && theta == res.x && e.inner < cfg.newton.max_iter =>
+                    {
                         scratch.borrow_mut().factor.take().map(|l| (e, l))
                     }
                     _ => None,
                 };
+                best_factor = scratch.borrow_mut().factor.take();
                 best = Some((res.f, res.x, r, res.stop, warm.into_inner()));
             }
         }
         let (_, theta, best_start, stop, warm) =
             best.ok_or_else(|| GpError::NonFinite { what: "approximate marginal likelihood at every start".into() })?;
+        // A final evaluation starts from the best start's factor (a
+        // preconditioner for large n), not from a later start's.
+        scratch.borrow_mut().factor = best_factor;
         (Kernel { kind: cfg.kernel.kind, theta }, FitReport { evaluations, iterations, stop, best_start }, warm)
     };
     let e = match at_optimum {

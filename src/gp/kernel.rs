@@ -310,6 +310,7 @@ impl Kernel {
                     // every sum is a dot product over the column, in eight fixed lanes
                     // (vectorised, the same whatever the thread count). The traces read
                     // M's lower triangle only: twice the part below the diagonal plus it.
+                    debug_assert!(vecs.iter().all(|v| v.len() == n), "vecs must have n entries");
                     let mut kc = g.to_vec();
                     kc[k] = sf2; // sf²·e⁰: K's own entry without anything added to its diagonal
                     let kr: Vec<f64> = kc.iter().zip(&r2c).map(|(a, b)| a * b).collect();
@@ -468,7 +469,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn gram_and_contraction_with_gram_are_bit_identical_to_per_entry_formulas() {
+    fn gram_is_bit_identical_to_the_per_entry_formula_and_contractions_agree() {
         let (n, d) = (70, 5);
         let x = random_inputs(n, d, 11);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);

@@ -27,7 +27,8 @@ use serde::{Deserialize, Serialize};
 pub enum StopReason {
     /// Projected gradient below `gtol`.
     Gradient,
-    /// Relative decrease of f below `ftol`.
+    /// Relative decrease of f below `ftol`: made by the last step, or
+    /// predicted by the quasi-Newton model for the next one.
     FunctionChange,
     MaxIterations,
     MaxEvaluations,
@@ -56,7 +57,8 @@ pub struct OptOptions {
     pub max_evaluations: usize,
     /// Tolerance on the infinity norm of the projected gradient.
     pub gtol: f64,
-    /// Tolerance on the relative decrease (f_old − f_new)/max(|f|, 1).
+    /// Tolerance on the relative decrease (f_old − f_new)/max(|f|, 1), made
+    /// or predicted (−½gᵀd for the quasi-Newton step d).
     pub ftol: f64,
     /// L-BFGS memory.
     pub memory: usize,
@@ -276,8 +278,22 @@ mod tests {
             (v, g)
         };
         let r = minimize(f, &[0.0, 0.0], &[-5.0, -5.0], &[5.0, 5.0], &OptOptions::default());
-        assert_eq!(r.stop, StopReason::FunctionChange, "{r:?}");
+        assert_ne!(r.stop, StopReason::LineSearch, "{r:?}");
         assert!(r.evaluations < 20, "{r:?}");
         assert!((r.x[0] - 1.0).abs() < 1e-5 && (r.x[1] - 2.0).abs() < 1e-5, "{r:?}");
+    }
+
+    #[test]
+    fn predicted_decrease_stop_does_not_end_an_ill_conditioned_search_early() {
+        // Curvatures 1e4 and 1e-2: the first quasi-Newton models are poor, and a
+        // stop that trusted them too early would end far from (3, −4) along the
+        // flat direction.
+        let f = |x: &[f64]| {
+            let (a, b) = (x[0] - 3.0, x[1] + 4.0);
+            (5e3 * a * a + 5e-3 * b * b, vec![1e4 * a, 1e-2 * b])
+        };
+        let r = minimize(f, &[0.0, 0.0], &[-10.0, -10.0], &[10.0, 10.0], &OptOptions::default());
+        assert!((r.x[0] - 3.0).abs() < 1e-4 && (r.x[1] + 4.0).abs() < 1e-2, "{r:?}");
+        assert!(r.f < 1e-6, "{r:?}");
     }
 }

@@ -25,7 +25,7 @@ pub struct GprCv;
 
 impl Stage for GprCv {
     const KIND: &'static str = "gpr_cv";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str =
         "k-fold cross-validation of GP regression vs least squares: per-fold, per-target RMSE/NLPD/LML";
     type Params = GprCvParams;
