@@ -100,7 +100,7 @@ impl HyperBounds {
 /// the kernel's range. With ℓ = 1 in, say, d = 19 every pair is ≈ e⁻¹⁹
 /// apart, the Gram matrix is nearly diagonal, and the search crawls through
 /// a flat region first: on `benches/gp.rs` (n = 1000, d = 19) Laplace needs
-/// 15 evaluations from √d against 20 from 1, EP 18 against 20, to the same
+/// 12 evaluations from √d against 19 from 1, EP 16 against 19, to the same
 /// optima (`GP_BENCH_REPORT=1`, with and without `GP_BENCH_L0=1`).
 pub fn default_length_scale(d: usize) -> f64 {
     (d.max(1) as f64).sqrt()
