@@ -267,10 +267,10 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
         let search_tol = cfg.ep.site_tol.max(1e-6);
         let search_cfg = RefCell::new(cfg.clone());
         let mut best: Option<(f64, Vec<f64>, usize, StopReason, Warm)> = None;
-        // The best start's last factor of B, when `at_optimum` did not take it.
-        let mut best_factor: Option<Mat<f64>> = None;
         let (mut evaluations, mut iterations) = (0, 0);
-        for (r, start) in restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed).into_iter().enumerate() {
+        let starts = restart_starts(&cfg.kernel.theta, &lo, &hi, cfg.restarts, cfg.seed);
+        let last_start = starts.len() - 1;
+        for (r, start) in starts.into_iter().enumerate() {
             let warm = RefCell::new(Warm::None);
             // The last evaluation: its θ and everything but its factor (which goes to `scratch`).
             let last: RefCell<Option<(Vec<f64>, Eval)>> = RefCell::new(None);
@@ -314,15 +314,16 @@ pub fn fit_gpc(x: &Inputs, y: &[f64], cfg: &GpcConfig) -> Result<GpcFit, GpError
                     }
                     _ => None,
                 };
-                best_factor = scratch.borrow_mut().factor.take();
                 best = Some((res.f, res.x, r, res.stop, warm.into_inner()));
             }
         }
         let (_, theta, best_start, stop, warm) =
             best.ok_or_else(|| GpError::NonFinite { what: "approximate marginal likelihood at every start".into() })?;
-        // A final evaluation starts from the best start's factor (a
-        // preconditioner for large n), not from a later start's.
-        scratch.borrow_mut().factor = best_factor;
+        // A final evaluation may start from the last start's factor (a
+        // preconditioner for large n) only if that start is the best one.
+        if best_start != last_start {
+            scratch.borrow_mut().factor = None;
+        }
         (Kernel { kind: cfg.kernel.kind, theta }, FitReport { evaluations, iterations, stop, best_start }, warm)
     };
     let e = match at_optimum {

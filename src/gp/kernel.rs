@@ -376,8 +376,6 @@ impl Kernel {
     }
 }
 
-/// out[i − lo] = Σ_t (x_it − x_jt)² for points i ≥ lo, from dimension-major
-/// inputs `xt` (n points, d dims); summed over t in order, like a per-entry loop.
 /// ‖x_i − x_j‖² of the unscaled inputs, full n × n (exactly symmetric,
 /// zero diagonal), for [`Kernel::gram_from_sq_dist`] and
 /// [`Kernel::contract_with_gram`].
@@ -406,14 +404,13 @@ fn by_dim(x: &Inputs, s: &[f64]) -> Vec<f64> {
 /// the lower triangle is mirrored. Each entry is computed on its own, so the
 /// result does not depend on the thread count.
 fn symmetric_by_columns(mut m: Mat<f64>, fill: impl Fn(usize, &mut [f64]) + Sync) -> Mat<f64> {
-    m.par_col_iter_mut().enumerate().for_each(|(j, col)| {
-        let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
-        fill(j, &mut col[j..]);
-    });
+    super::linalg::par_columns_mut(&mut m, |j, col| fill(j, &mut col[j..]));
     super::linalg::symmetrize_from_lower(&mut m);
     m
 }
 
+/// out[i − lo] = Σ_t (x_it − x_jt)² for points i ≥ lo, from dimension-major
+/// inputs `xt` (n points, d dims); summed over t in order, like a per-entry loop.
 fn sq_dist_col(xt: &[f64], n: usize, d: usize, j: usize, lo: usize, out: &mut [f64]) {
     debug_assert_eq!(out.len(), n - lo);
     out.fill(0.0);

@@ -306,13 +306,19 @@ pub fn inverse_from_chol_inverse_into(l_inv: &Mat<f64>, mut out: Mat<f64>) -> Ma
 /// parallel (the same bits as the entry-by-entry loop, without its index checks).
 pub fn scale_rows_and_cols(m: &mut Mat<f64>, s: &[f64]) {
     assert!(m.nrows() == s.len() && m.ncols() == s.len(), "scale_rows_and_cols: m must be n × n");
-    m.par_col_iter_mut().enumerate().for_each(|(j, col)| {
-        let col = col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut();
+    par_columns_mut(m, |j, col| {
         let sj = s[j];
         for (v, si) in col.iter_mut().zip(s) {
             *v *= si * sj;
         }
     });
+}
+
+/// `f(j, column j)` for every column of an owned (column-major) matrix, in parallel.
+pub fn par_columns_mut(m: &mut Mat<f64>, f: impl Fn(usize, &mut [f64]) + Sync) {
+    m.par_col_iter_mut()
+        .enumerate()
+        .for_each(|(j, col)| f(j, col.try_as_col_major_mut().expect("owned matrices are column-major").as_slice_mut()));
 }
 
 /// Copies the strict lower triangle onto the upper one, in square tiles so
