@@ -169,6 +169,11 @@ fn profile(x: &Inputs, y: &[f64]) {
     );
     let v = vec![0.1; n];
     eprintln!("profile n={n}: mat_t_vec {:.3} ms", ms(time(reps, || linalg::mat_t_vec(k.as_ref(), &v))));
+    let b2 = Mat::<f64>::from_fn(n, 2, |i, j| ((i + j) as f64).sin());
+    eprintln!(
+        "profile n={n}: sym_lower_mul n × 2 {:.3} ms",
+        ms(time(reps, || linalg::sym_lower_mul(k.as_ref(), b2.as_ref())))
+    );
     // Laplace.
     let opts = laplace::NewtonOptions::default();
     let lik = Likelihood::Logit;
@@ -203,7 +208,11 @@ fn profile(x: &Inputs, y: &[f64]) {
     let r = linalg::inverse_from_chol(&cold.l);
     eprintln!(
         "profile n={n}: laplace_gradient {:.2} ms (of it contract {:.2} ms)",
-        ms(time(reps, || laplace::laplace_gradient(&kern, x, &k, &cold))),
+        ms({
+            // One scratch for all repetitions, as a fit reuses its buffers.
+            let mut scratch = linalg::Scratch::default();
+            time(reps, || laplace::laplace_gradient_and_sensitivity_in(&kern, x, &k, &cold, &mut scratch))
+        }),
         ms(time(reps, || kern.contract_with_gram(
             x,
             Some(k.as_ref()),

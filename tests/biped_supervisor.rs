@@ -195,18 +195,31 @@ fn the_oracle_climbs_a_stair_the_walk_cannot() {
 #[test]
 fn course_states_are_labelled_per_controller_by_simulation() {
     use gaitlab::sim::biped::dataset::Reason;
-    use gaitlab::sim::biped::supervisor::{course_queries, QueryState};
+    use gaitlab::sim::biped::supervisor::{course_queries, Perturbation, QueryState};
     let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { horizon_s: 8.0, ..CourseConfig::default() };
     let course = Terrain::with_stairs(vec![Stair { x: 2.5, h: 0.15 }]);
     let gaits = Arc::new(GaitSet::builtin());
     let reference = Reference::build(&gaits, &dc);
     let start = start_stance(&gaits, &dc).unwrap();
-    let (_, rows) = course_queries(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Single(0));
+    // Null perturbations repeat each label exactly; with the stair moved 20 m further
+    // away, past where any controller walks within the trial's horizon, none climbs it.
+    let perts = [Perturbation::Push(0.0), Perturbation::StairShift(0.0), Perturbation::StairShift(20.0)];
+    let (_, rows) = course_queries(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Single(0), &perts);
     assert!(rows.len() >= 2, "{} queried touchdowns", rows.len());
     assert_eq!(rows[0].touchdown, 0, "the start stance is queried");
     let ok = |r: &QueryState, g: usize| r.outcomes[g].reason == Reason::Success;
     assert!(rows.iter().any(|r| ok(r, 2) != ok(r, 0)), "walk and high step labelled alike everywhere");
+    assert!(rows.iter().any(|r| r.outcomes.iter().any(|o| o.climbed)), "nothing climbed the stair");
+    for r in rows.iter().filter(|r| r.stair_ahead) {
+        assert_eq!(r.perturbed.len(), perts.len());
+        for g in 0..gaits.gaits.len() {
+            for same in &r.perturbed[..2] {
+                assert_eq!((same[g].reason, same[g].time_s), (r.outcomes[g].reason, r.outcomes[g].time_s));
+            }
+            assert!(!r.perturbed[2][g].climbed, "touchdown {} controller {g} climbed a stair 20 m away", r.touchdown);
+        }
+    }
 
     // Reverse the gait file: walk becomes the last, the last the first.
     let n = gaits.gaits.len();
@@ -215,7 +228,7 @@ fn course_states_are_labelled_per_controller_by_simulation() {
     let rev = Arc::new(rev);
     let reference_r = Reference::build(&rev, &dc);
     let start_r = gaitlab::sim::biped::dataset::Stance { gait: n - 1, ..start.clone() };
-    let (_, rows_r) = course_queries(&rev, &reference_r, &dc, &cc, &course, &start_r, &Policy::Single(n - 1));
+    let (_, rows_r) = course_queries(&rev, &reference_r, &dc, &cc, &course, &start_r, &Policy::Single(n - 1), &[]);
     assert_eq!(rows.len(), rows_r.len());
     for (a, b) in rows.iter().zip(&rows_r) {
         assert_eq!(a.x, b.x);

@@ -34,8 +34,8 @@ use faer::Mat;
 use super::kernel::{Inputs, Kernel};
 use super::laplace::posterior_variance_diag;
 use super::linalg::{
-    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, inverse_from_chol_inverse_into, lower_buffer,
-    mat_t_vec, par, scale_rows_and_cols, solve_llt_vec, square_buffer, Scratch,
+    chol_b_in_place, dot, half_log_det, inverse_lower_from_chol_in, inverse_lower_from_chol_inverse_into, lower_buffer,
+    mat_t_vec, par, scale_lower_rows_and_cols, solve_llt_vec, square_buffer, Scratch,
 };
 use super::special::{log_norm_cdf, norm_pdf_over_cdf};
 use super::GpError;
@@ -420,12 +420,13 @@ pub fn ep_gradient_in(
 ) -> Vec<f64> {
     let n = x.n;
     let sw = &post.sqrt_tau;
+    // The contraction reads R's lower triangle only.
     let mut r = if post.l_inv.nrows() == n {
-        inverse_from_chol_inverse_into(&post.l_inv, square_buffer(scratch.inverse.take(), n))
+        inverse_lower_from_chol_inverse_into(&post.l_inv, square_buffer(scratch.inverse.take(), n))
     } else {
-        inverse_from_chol_fast_in(&post.l, scratch)
+        inverse_lower_from_chol_in(&post.l, scratch)
     };
-    scale_rows_and_cols(&mut r, sw);
+    scale_lower_rows_and_cols(&mut r, sw);
     let d2 = scratch.sq_dist.as_ref().map(|m| m.as_ref());
     let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.b], d2);
     scratch.inverse = Some(r);

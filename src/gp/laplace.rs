@@ -24,8 +24,8 @@ use faer::Mat;
 use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
 use super::linalg::{
-    chol_b_in_place, dot, half_log_det, inverse_from_chol_fast_in, mat_t_vec, par, scale_rows_and_cols, solve_llt_vec,
-    solve_lower, solve_lower_t, Scratch,
+    chol_b_in_place, dot, half_log_det, inverse_lower_from_chol_in, mat_t_vec, par, scale_lower_rows_and_cols,
+    solve_llt_vec, solve_lower, solve_lower_t, sym_lower_mul, Scratch,
 };
 use super::GpError;
 
@@ -281,19 +281,25 @@ pub fn laplace_gradient_and_sensitivity_in(
     let n = x.n;
     let sw = &post.sqrt_w;
     // R = W½ B⁻¹ W½ (B⁻¹'s diagonal first gives diag(K − CᵀC), see below).
-    let mut r = inverse_from_chol_fast_in(&post.l, scratch);
+    // Only R's lower triangle is filled: the contraction reads no more, and
+    // R ∂K_j ∇log p is a symmetric product from it.
+    let mut r = inverse_lower_from_chol_in(&post.l, scratch);
     let binv_diag: Vec<f64> = (0..n).map(|i| r[(i, i)]).collect();
     let post_var = posterior_variance_diag(k, sw, &post.l, &binv_diag);
-    scale_rows_and_cols(&mut r, sw);
+    scale_lower_rows_and_cols(&mut r, sw);
     let s2: Vec<f64> = (0..n).map(|j| 0.5 * post_var[j] * post.d3logp[j]).collect();
     let d2 = scratch.sq_dist.as_ref().map(|m| m.as_ref());
     let con = kernel.contract_with_gram(x, Some(k.as_ref()), Some(r.as_ref()), &[&post.a, &post.dlogp], d2);
-    let out = (0..kernel.theta.len())
+    // s3_j = b_j − K R b_j with b_j = ∂K_j ∇log p, for every j at once.
+    let np = kernel.theta.len();
+    let bs = Mat::<f64>::from_fn(n, np, |i, j| con.products[j][1][i]);
+    let rb = sym_lower_mul(r.as_ref(), bs.as_ref());
+    let mut krb = Mat::<f64>::zeros(n, np);
+    faer::linalg::matmul::matmul(krb.as_mut(), faer::Accum::Replace, k.as_ref(), rb.as_ref(), 1.0, par());
+    let out = (0..np)
         .map(|j| {
             let s1 = 0.5 * dot(&post.a, &con.products[j][0]) - 0.5 * con.trace[j];
-            let b = &con.products[j][1];
-            let rb = mat_t_vec(r.as_ref(), b);
-            let krb = mat_t_vec(k.as_ref(), &rb);
+            let (b, krb) = (&con.products[j][1], krb.col_as_slice(j));
             let s3: Vec<f64> = (0..n).map(|i| b[i] - krb[i]).collect();
             let da: Vec<f64> = (0..n).map(|i| -sw[i] * sw[i] * s3[i]).collect();
             (s1 + dot(&s2, &s3), da)

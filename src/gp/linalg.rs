@@ -254,10 +254,21 @@ pub fn inverse_from_chol_fast(l: &Mat<f64>) -> Mat<f64> {
 /// left in `scratch.l_inv`, the result is `scratch.inverse`'s buffer (give
 /// it back when done with it).
 pub fn inverse_from_chol_fast_in(l: &Mat<f64>, scratch: &mut Scratch) -> Mat<f64> {
+    let mut out = inverse_lower_from_chol_in(l, scratch);
+    symmetrize_from_lower(&mut out);
+    out
+}
+
+/// The lower triangle of (L Lᵀ)⁻¹, as [`inverse_from_chol_fast_in`] without
+/// filling the upper one (its strict upper triangle keeps whatever the buffer
+/// held): enough for readers of the lower triangle only (the gradient
+/// contractions, [`sym_lower_mul`], the diagonal), and a copy of n²/2
+/// strided entries cheaper.
+pub fn inverse_lower_from_chol_in(l: &Mat<f64>, scratch: &mut Scratch) -> Mat<f64> {
     let n = l.nrows();
     let mut l_inv = lower_buffer(scratch.l_inv.take(), n);
     faer::linalg::triangular_inverse::invert_lower_triangular(l_inv.as_mut(), l.as_ref(), par());
-    let out = inverse_from_chol_inverse_into(&l_inv, square_buffer(scratch.inverse.take(), n));
+    let out = inverse_lower_from_chol_inverse_into(&l_inv, square_buffer(scratch.inverse.take(), n));
     scratch.l_inv = Some(l_inv);
     out
 }
@@ -274,13 +285,24 @@ pub fn inverse_from_chol_inverse(l_inv: &Mat<f64>) -> Mat<f64> {
 }
 
 /// [`inverse_from_chol_inverse`] into the n × n buffer `out` (overwritten).
-pub fn inverse_from_chol_inverse_into(l_inv: &Mat<f64>, mut out: Mat<f64>) -> Mat<f64> {
+pub fn inverse_from_chol_inverse_into(l_inv: &Mat<f64>, out: Mat<f64>) -> Mat<f64> {
+    let mut out = inverse_lower_from_chol_inverse_into(l_inv, out);
+    symmetrize_from_lower(&mut out);
+    out
+}
+
+/// The lower triangle of [`inverse_from_chol_inverse`] (the same bits) into
+/// the n × n buffer `out`, whose strict upper triangle is left as it was.
+pub fn inverse_lower_from_chol_inverse_into(l_inv: &Mat<f64>, mut out: Mat<f64>) -> Mat<f64> {
     use faer::linalg::matmul::triangular::{matmul, BlockStructure};
     const NB: usize = 128;
     let n = l_inv.nrows();
     assert!(out.nrows() == n && out.ncols() == n, "inverse buffer must be n × n");
     let p = par();
-    out.fill(0.0);
+    // The updates below accumulate into the lower triangle only.
+    for j in 0..n {
+        out.col_as_slice_mut(j)[j..].fill(0.0);
+    }
     let mut r0 = 0;
     while r0 < n {
         let r1 = (r0 + NB).min(n);
@@ -298,7 +320,6 @@ pub fn inverse_from_chol_inverse_into(l_inv: &Mat<f64>, mut out: Mat<f64>) -> Ma
         );
         r0 = r1;
     }
-    symmetrize_from_lower(&mut out);
     out
 }
 
@@ -312,6 +333,32 @@ pub fn scale_rows_and_cols(m: &mut Mat<f64>, s: &[f64]) {
             *v *= si * sj;
         }
     });
+}
+
+/// [`scale_rows_and_cols`] on the lower triangle only (the strict upper one is left as it was).
+pub fn scale_lower_rows_and_cols(m: &mut Mat<f64>, s: &[f64]) {
+    assert!(m.nrows() == s.len() && m.ncols() == s.len(), "scale_lower_rows_and_cols: m must be n × n");
+    par_columns_mut(m, |j, col| {
+        let sj = s[j];
+        for (v, si) in col[j..].iter_mut().zip(&s[j..]) {
+            *v *= si * sj;
+        }
+    });
+}
+
+/// A B for a symmetric A of which only the lower triangle is read (its
+/// strict upper one may hold anything): the lower triangle times B, plus the
+/// strict lower triangle transposed times B, each by faer's blocked
+/// triangular product (whose bits do not depend on the parallelism).
+pub fn sym_lower_mul(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    use faer::linalg::matmul::triangular::{matmul, BlockStructure};
+    assert!(a.nrows() == a.ncols() && a.ncols() == b.nrows(), "sym_lower_mul: A must be n × n and B n × k");
+    let mut out = Mat::<f64>::zeros(b.nrows(), b.ncols());
+    let p = par();
+    let rect = BlockStructure::Rectangular;
+    matmul(out.as_mut(), rect, faer::Accum::Replace, a, BlockStructure::TriangularLower, b, rect, 1.0, p);
+    matmul(out.as_mut(), rect, faer::Accum::Add, a.transpose(), BlockStructure::StrictTriangularUpper, b, rect, 1.0, p);
+    out
 }
 
 /// `f(j, column j)` for every column of an owned (column-major) matrix, in parallel.
@@ -487,6 +534,58 @@ pub(crate) mod tests {
         };
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
         assert!(run(Par::Seq) == pool.install(|| run(Par::rayon(0))), "faer differs between Par::Seq and rayon");
+    }
+
+    #[test]
+    fn lower_triangle_products_ignore_the_upper_triangle() {
+        let n = 300;
+        let a = random_spd(n, 4);
+        let mut l = a.clone();
+        chol_in_place(&mut l, "a").unwrap();
+        // The lower inverse: the same bits as the full one below the diagonal, the upper left alone.
+        let full = inverse_from_chol_fast(&l);
+        let mut scratch = Scratch { inverse: Some(Mat::from_fn(n, n, |_, _| f64::NAN)), ..Default::default() };
+        let low = inverse_lower_from_chol_in(&l, &mut scratch);
+        for j in 0..n {
+            for i in 0..n {
+                if i >= j {
+                    assert_eq!(low[(i, j)].to_bits(), full[(i, j)].to_bits(), "({i}, {j})");
+                } else {
+                    assert!(low[(i, j)].is_nan(), "({i}, {j}) was written");
+                }
+            }
+        }
+        // A B from A's lower triangle, NaN above it, against the dense product; and the same
+        // bits with one thread and with two.
+        let b = Mat::<f64>::from_fn(n, 3, |i, j| ((i * 3 + j) as f64).cos());
+        let mut lower = a.clone();
+        for j in 1..n {
+            lower.col_as_slice_mut(j)[..j].fill(f64::NAN);
+        }
+        let run = || sym_lower_mul(lower.as_ref(), b.as_ref());
+        let got = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(run);
+        let want = &a * &b;
+        for j in 0..3 {
+            for i in 0..n {
+                assert!((got[(i, j)] - want[(i, j)]).abs() < 1e-12 * (1.0 + want[(i, j)].abs()), "({i}, {j})");
+            }
+        }
+        let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap().install(run);
+        assert!((0..3).all(|j| (0..n).all(|i| got[(i, j)].to_bits() == two[(i, j)].to_bits())));
+        // Scaling the lower triangle: S M S there, the upper untouched.
+        let s: Vec<f64> = (0..n).map(|i| 0.5 + 0.001 * i as f64).collect();
+        let (mut m, mut m_full) = (lower.clone(), a.clone());
+        scale_lower_rows_and_cols(&mut m, &s);
+        scale_rows_and_cols(&mut m_full, &s);
+        for j in 0..n {
+            for i in 0..n {
+                if i >= j {
+                    assert_eq!(m[(i, j)].to_bits(), m_full[(i, j)].to_bits());
+                } else {
+                    assert!(m[(i, j)].is_nan());
+                }
+            }
+        }
     }
 
     #[test]

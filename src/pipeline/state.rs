@@ -78,16 +78,45 @@ impl FingerprintInput<'_> {
 #[serde(tag = "reason", rename_all = "snake_case")]
 pub enum Dirty {
     NeverRun,
-    StateDamaged { message: String },
-    CodeVersionChanged { old: u32, new: u32 },
-    KindChanged { old: String, new: String },
-    ParamChanged { key: String, old: serde_json::Value, new: serde_json::Value },
-    SeedChanged { old: u64, new: u64 },
-    InputChanged { input: String, upstream: String },
-    UpstreamStale { upstream: String },
-    OutputMissing { output: String, path: String },
-    OutputModified { output: String, path: String },
-    SourceChanged { path: String },
+    StateDamaged {
+        message: String,
+    },
+    CodeVersionChanged {
+        old: u32,
+        new: u32,
+    },
+    KindChanged {
+        old: String,
+        new: String,
+    },
+    /// `None`: the key is absent on that side (the stage's code gained or lost a parameter).
+    ParamChanged {
+        key: String,
+        old: Option<serde_json::Value>,
+        new: Option<serde_json::Value>,
+    },
+    SeedChanged {
+        old: u64,
+        new: u64,
+    },
+    InputChanged {
+        input: String,
+        upstream: String,
+    },
+    UpstreamStale {
+        upstream: String,
+    },
+    OutputMissing {
+        output: String,
+        path: String,
+    },
+    OutputModified {
+        output: String,
+        path: String,
+    },
+    SourceChanged {
+        path: String,
+    },
     Forced,
     Cancelled,
 }
@@ -99,9 +128,12 @@ impl std::fmt::Display for Dirty {
             Dirty::StateDamaged { message } => write!(f, "state file damaged ({message})"),
             Dirty::CodeVersionChanged { old, new } => write!(f, "stage code version changed from {old} to {new}"),
             Dirty::KindChanged { old, new } => write!(f, "kind changed from `{old}` to `{new}`"),
-            Dirty::ParamChanged { key, old, new } => {
-                write!(f, "the parameter `{key}` changed from {} to {}", show(old), show(new))
-            }
+            Dirty::ParamChanged { key, old, new } => match (old, new) {
+                (Some(o), Some(n)) => write!(f, "the parameter `{key}` changed from {} to {}", show(o), show(n)),
+                (None, Some(n)) => write!(f, "the stage gained the parameter `{key}` (now {})", show(n)),
+                (Some(o), None) => write!(f, "the stage no longer has the parameter `{key}` (was {})", show(o)),
+                (None, None) => write!(f, "the parameter `{key}` changed"),
+            },
             Dirty::SeedChanged { old, new } => write!(f, "the seed changed from {old} to {new}"),
             Dirty::InputChanged { input, upstream } => write!(f, "input `{input}` changed (from `{upstream}`)"),
             Dirty::UpstreamStale { upstream } => write!(f, "upstream stage `{upstream}` is stale"),
@@ -121,23 +153,26 @@ fn show(v: &serde_json::Value) -> String {
     }
 }
 
-/// First parameter that differs between two canonical param objects.
+/// First parameter that differs between two canonical param objects, with
+/// its old and new value (`None`: absent on that side, as when a new version
+/// of a stage adds a parameter, even one whose default is unset).
+#[allow(clippy::type_complexity)]
 pub fn param_diff(
     old: &serde_json::Value,
     new: &serde_json::Value,
-) -> Option<(String, serde_json::Value, serde_json::Value)> {
+) -> Option<(String, Option<serde_json::Value>, Option<serde_json::Value>)> {
     let empty = serde_json::Map::new();
     let o = old.as_object().unwrap_or(&empty);
     let n = new.as_object().unwrap_or(&empty);
     for (k, nv) in n {
-        let ov = o.get(k).cloned().unwrap_or(serde_json::Value::Null);
-        if &ov != nv {
-            return Some((k.clone(), ov, nv.clone()));
+        let ov = o.get(k);
+        if ov != Some(nv) {
+            return Some((k.clone(), ov.cloned(), Some(nv.clone())));
         }
     }
     for (k, ov) in o {
         if !n.contains_key(k) {
-            return Some((k.clone(), ov.clone(), serde_json::Value::Null));
+            return Some((k.clone(), Some(ov.clone()), None));
         }
     }
     None
@@ -422,4 +457,24 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 
 pub fn save_state(path: &Path, st: &StageState) -> std::io::Result<()> {
     write_atomic(path, &serde_json::to_vec_pretty(st).expect("state serialises"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn param_diff_names_a_parameter_a_stage_gained_even_when_unset() {
+        let old = json!({ "bands": 6 });
+        let (key, o, n) = param_diff(&old, &json!({ "bands": 6, "label_shifts_m": null })).unwrap();
+        assert_eq!((key.as_str(), o, n), ("label_shifts_m", None, Some(serde_json::Value::Null)));
+        let why = Dirty::ParamChanged { key, old: None, new: Some(serde_json::Value::Null) }.to_string();
+        assert_eq!(why, "the stage gained the parameter `label_shifts_m` (now (unset))");
+        let (key, o, n) = param_diff(&json!({ "bands": 6, "x": 1 }), &old).unwrap();
+        assert_eq!((key.as_str(), o, n), ("x", Some(json!(1)), None));
+        let (_, o, n) = param_diff(&old, &json!({ "bands": 7 })).unwrap();
+        assert_eq!((o, n), (Some(json!(6)), Some(json!(7))));
+        assert!(param_diff(&old, &json!({ "bands": 6 })).is_none());
+    }
 }

@@ -35,6 +35,22 @@
 //! `band<k>_rule_success_rate_<rule>`; the rates are left out for an empty
 //! band. The states with no stair ahead (after the last stair) have the
 //! same metrics under the prefix `no_stair_` instead of `band<k>_`.
+//!
+//! Label repeatability (params `label_shifts_m`, `label_pushes_mps`, off by
+//! default): the states of the first `perturbed_courses` courses that have a
+//! stair ahead are labelled again after each perturbation: the stair, and
+//! the course past it, moved by each shift (1e-6 m is about one step of
+//! rapier's f32 positions ten metres out), or every link's horizontal
+//! velocity changed by each push; both far below what a feature resolves.
+//! Metrics `perturbed_rows`, per controller
+//! `perturbation_agreement_<controller>` (share of those rows whose perturbed
+//! labels all equal the label; also per band,
+//! `band<k>_perturbation_agreement_<controller>`) and
+//! `perturbation_ceiling_accuracy_<controller>` (mean over the rows of the
+//! majority's share among the label and its perturbed labels: were the
+//! labels of such nearby states independent draws, no classifier of the
+//! state could do better on these rows; with few perturbations an
+//! optimistic bound).
 
 use std::sync::Arc;
 
@@ -48,8 +64,10 @@ use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
 use crate::gp::Method;
 use crate::seed::derive_seed;
-use crate::sim::biped::dataset::{Reason, Reference, FEATURE_NAMES};
-use crate::sim::biped::supervisor::{choose, course_queries, random_course, ChoiceRule, Policy, QueryState};
+use crate::sim::biped::dataset::{Reason, Reference, TrialResult, FEATURE_NAMES};
+use crate::sim::biped::supervisor::{
+    choose, course_queries, random_course, ChoiceRule, Perturbation, Policy, QueryState,
+};
 use crate::sim::biped::GaitSet;
 
 crate::stage_params! {
@@ -59,6 +77,12 @@ crate::stage_params! {
         method: Method = Method::Ep, unit "";
         /// Stair-height bands of the per-height metrics.
         bands: usize = 6, unit "bands";
+        /// Label repeatability: moves of the stair ahead (and the course past it) after which states are labelled again, e.g. [-1e-6, 1e-6]; none by default.
+        label_shifts_m: Option<Vec<f64>> = None, unit "m";
+        /// Label repeatability: pushes (every link's horizontal velocity changed by this much) after which states are labelled again; none by default.
+        label_pushes_mps: Option<Vec<f64>> = None, unit "m/s";
+        /// Label repeatability on the states of the first this many courses only (default: every course).
+        perturbed_courses: Option<usize> = None, unit "courses";
     }
 }
 
@@ -118,11 +142,17 @@ impl Stage for CourseStates {
         let start = start_stance(&gaits, &dc)?;
         let n = p.supervisor.courses;
         let pb = ctx.progress(n as u64, "courses");
+        let perturbations: Vec<Perturbation> =
+            (p.label_shifts_m.iter().flatten().map(|&d| Perturbation::StairShift(d)))
+                .chain(p.label_pushes_mps.iter().flatten().map(|&d| Perturbation::Push(d)))
+                .collect();
+        let perturbed_courses = p.perturbed_courses.unwrap_or(n);
         let per_course: Vec<Vec<QueryState>> = (0..n)
             .into_par_iter()
             .map(|c| {
                 let terrain = random_course(&cc, derive_seed(ctx.seed, &format!("course_states/course{c}")));
-                let (_, q) = course_queries(&gaits, &reference, &dc, &cc, &terrain, &start, &policy);
+                let pert = if c < perturbed_courses { &perturbations[..] } else { &[] };
+                let (_, q) = course_queries(&gaits, &reference, &dc, &cc, &terrain, &start, &policy, pert);
                 pb.inc(1);
                 q
             })
@@ -157,6 +187,22 @@ impl Stage for CourseStates {
             let right = rows.iter().zip(&probs).filter(|((_, q), p)| (p[g] > 0.5) == ok(q, g)).count();
             m.insert(format!("success_rate_{name}"), succ as f64 / nr);
             m.insert(format!("accuracy_{name}"), right as f64 / nr);
+        }
+        // Label repeatability: on rows labelled again after each perturbation,
+        // how often every label agrees, and the accuracy of predicting the
+        // majority of those labels (what a classifier that cannot resolve the
+        // perturbations could at best reach on these rows, were the labels
+        // independent draws; with few perturbations an optimistic bound).
+        let perturbed: Vec<&QueryState> = rows.iter().map(|(_, q)| *q).filter(|q| !q.perturbed.is_empty()).collect();
+        if !perturbations.is_empty() {
+            m.insert("perturbed_rows".into(), perturbed.len() as f64);
+            let np = perturbed.len().max(1) as f64;
+            for g in 0..ng {
+                let name = &gaits.gaits[g].name;
+                let (agree, ceiling) = repeatability(&perturbed, g);
+                m.insert(format!("perturbation_agreement_{name}"), agree / np);
+                m.insert(format!("perturbation_ceiling_accuracy_{name}"), ceiling / np);
+            }
         }
         m.insert("rows".into(), rows.len() as f64);
         m.insert("courses".into(), n as f64);
@@ -203,10 +249,37 @@ impl Stage for CourseStates {
             for (r, chosen) in &rule_choices {
                 m.insert(format!("{pre}rule_success_rate_{}", r.as_str()), rate(&|i| ok(rows[i].1, chosen[i])));
             }
+            let pm: Vec<&QueryState> = members.iter().map(|&i| rows[i].1).filter(|q| !q.perturbed.is_empty()).collect();
+            if !pm.is_empty() {
+                m.insert(format!("{pre}perturbed_rows"), pm.len() as f64);
+                for g in 0..ng {
+                    let (agree, _) = repeatability(&pm, g);
+                    m.insert(format!("{pre}perturbation_agreement_{}", gaits.gaits[g].name), agree / pm.len() as f64);
+                }
+            }
         }
         data::write_parquet(ctx.output("data")?, &t, &ctx.file_meta()).context("writing the course states")?;
         Ok(m)
     }
+}
+
+/// Over rows labelled again after perturbations, for controller `g`: the
+/// number of rows whose perturbed labels all equal the label, and the sum
+/// over rows of the majority's share among the label and its perturbed ones.
+fn repeatability(rows: &[&QueryState], g: usize) -> (f64, f64) {
+    let ok = |r: &TrialResult| r.reason == Reason::Success;
+    let (mut agree, mut ceiling) = (0.0, 0.0);
+    for q in rows {
+        let base = ok(&q.outcomes[g]);
+        let same = q.perturbed.iter().filter(|s| ok(&s[g]) == base).count();
+        if same == q.perturbed.len() {
+            agree += 1.0;
+        }
+        let total = q.perturbed.len() + 1;
+        let succ = q.perturbed.iter().filter(|s| ok(&s[g])).count() + usize::from(base);
+        ceiling += succ.max(total - succ) as f64 / total as f64;
+    }
+    (agree, ceiling)
 }
 
 /// The band of stair height `h` among `bands` equal bands over [lo, hi]:

@@ -47,7 +47,8 @@ pub struct GpcCv;
 
 impl Stage for GpcCv {
     const KIND: &'static str = "gpc_cv";
-    const VERSION: u32 = 8;
+    // v9: as gpc_train v8.
+    const VERSION: u32 = 9;
     const DOC: &'static str =
         "k-fold cross-validation of the GP classifier: per-fold table, mean/std accuracy, bits, LML";
     type Params = GpcCvParams;

@@ -67,7 +67,8 @@ pub struct GpcTrain;
 
 impl Stage for GpcTrain {
     const KIND: &'static str = "gpc_train";
-    const VERSION: u32 = 7;
+    // v8: the Laplace gradient from the lower triangle of R (other last digits).
+    const VERSION: u32 = 8;
     const DOC: &'static str =
         "GP classifier (Laplace or EP) on one binary label: model, predictions, accuracy/LML/bits/Brier";
     type Params = GpcParams;

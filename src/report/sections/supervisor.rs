@@ -9,7 +9,7 @@ use super::super::markdown::{count, fixed, with_interval, MdTable};
 use super::super::plot::{self, BarChart};
 use super::super::stats::{mean_ci95, wilson, Z95};
 use super::super::ReportError;
-use super::{controller_rank, display, method_display, Builder, MetricsKind};
+use super::{controller_rank, display, method_display, Builder, MetricsKind, StageMetrics};
 
 /// A value with its 95 % interval (the interval may be missing).
 type Est = (f64, Option<f64>, Option<f64>);
@@ -302,7 +302,64 @@ fn limits(b: &mut Builder) {
             t.push(row);
         }
         b.table(&t);
+        repeatability(b, cs, &controllers);
     }
+}
+
+/// Label repeatability from the same `course_states` metrics, when the stage
+/// labelled states again after perturbations: per height band and
+/// controller, the share of states whose label every perturbation kept, and
+/// the accuracy ceiling that the perturbed labels imply.
+fn repeatability(b: &mut Builder, cs: &StageMetrics, controllers: &[&str]) {
+    let m = &cs.metrics;
+    if !m.contains_key("perturbed_rows") {
+        return;
+    }
+    let list = |key: &str| -> Vec<String> {
+        cs.param(key)
+            .and_then(|v| v.as_array())
+            .map(|a| a.iter().filter_map(|x| x.as_f64()).map(|x| format!("{x:e}")).collect())
+            .unwrap_or_default()
+    };
+    let (shifts, pushes) = (list("label_shifts_m"), list("label_pushes_mps"));
+    let mut what = Vec::new();
+    if !shifts.is_empty() {
+        what.push(format!("the stair ahead moved by {} m", shifts.join(", ")));
+    }
+    if !pushes.is_empty() {
+        what.push(format!("every link's horizontal velocity changed by {} m/s", pushes.join(", ")));
+    }
+    let courses = cs.param("perturbed_courses").and_then(|v| v.as_u64());
+    b.para(&format!(
+        "How far a label can be predicted at all (stage `{}`): the states with a stair ahead of {} were          labelled again after each of these perturbations, one at a time: {}. They are far below what any          feature resolves (rapier steps in f32, whose positions ten metres out are about 1e-6 m apart), yet          they change outcomes. *Kept* is the share of states whose label every perturbation kept. The          *ceiling* row is the mean share of the majority among each state's labels (original and perturbed):          were the labels of such indistinguishable states independent draws, no classifier of the state could          be more accurate on these states; from so few draws per state the estimate is optimistic.",
+        cs.stage,
+        courses.map_or("every training course".to_string(), |c| format!("the first {c} training courses")),
+        what.join("; "),
+    ));
+    let mut header = vec!["stair height (m)".to_string(), "states".to_string()];
+    header.extend(controllers.iter().map(|c| format!("{} kept", display(c))));
+    let mut t = MdTable::new(&header);
+    let mut k = 0;
+    while m.contains_key(&format!("band{k}_rows")) {
+        let g = |name: &str| m.get(&format!("band{k}_{name}")).copied();
+        if g("perturbed_rows").is_some() {
+            let mut row = vec![
+                format!("{}–{}", fixed(g("height_min_m"), 3), fixed(g("height_max_m"), 3)),
+                count(g("perturbed_rows")),
+            ];
+            row.extend(controllers.iter().map(|c| fixed(g(&format!("perturbation_agreement_{c}")), 3)));
+            t.push(row);
+        }
+        k += 1;
+    }
+    let g = |name: &str| m.get(name).copied();
+    let mut row = vec!["all heights".to_string(), count(g("perturbed_rows"))];
+    row.extend(controllers.iter().map(|c| fixed(g(&format!("perturbation_agreement_{c}")), 3)));
+    t.push(row);
+    let mut row = vec!["ceiling (all heights)".to_string(), count(g("perturbed_rows"))];
+    row.extend(controllers.iter().map(|c| fixed(g(&format!("perturbation_ceiling_accuracy_{c}")), 3)));
+    t.push(row);
+    b.table(&t);
 }
 
 #[cfg(test)]
@@ -389,6 +446,47 @@ mod tests {
         assert_eq!(l[i + 4], "| 0.300–0.400 | 0 | — | — | — | — | — |", "an empty band has no rates");
         assert_eq!(l[i + 5], "| no stair ahead | 0 | — | — | — | — | — |");
         assert_eq!(l[i + 6], "| all heights | 30 | 0.400 | 0.800 | 0.900 | 0.650 | 0.600 |");
+        assert!(
+            !r.markdown.contains("How far a label can be predicted"),
+            "no repeatability table without perturbations"
+        );
+    }
+
+    #[test]
+    fn the_repeatability_table_reads_the_perturbed_labels() {
+        let kv = [
+            ("chosen_success_rate", 0.7),
+            ("rows", 30.0),
+            ("success_rate_walk", 0.4),
+            ("success_rate_high_step", 0.8),
+            ("band0_rows", 20.0),
+            ("band0_height_min_m", 0.03),
+            ("band0_height_max_m", 0.165),
+            ("band0_perturbed_rows", 8.0),
+            ("band0_perturbation_agreement_walk", 0.875),
+            ("band0_perturbation_agreement_high_step", 0.75),
+            ("band1_rows", 10.0),
+            ("band1_height_min_m", 0.165),
+            ("band1_height_max_m", 0.3),
+            ("perturbed_rows", 8.0),
+            ("perturbation_agreement_walk", 0.875),
+            ("perturbation_agreement_high_step", 0.75),
+            ("perturbation_ceiling_accuracy_walk", 0.96),
+            ("perturbation_ceiling_accuracy_high_step", 0.9),
+        ];
+        let mut cs = sm("course_states", &kv);
+        cs.params = Some(serde_json::json!({ "label_shifts_m": [-1e-6, 1e-6], "perturbed_courses": 20 }));
+        let sup = sm("supervisor", &[("completion_rate_ep", 0.1)]);
+        let r = build(&Inputs { metrics: vec![sup, cs], ..Default::default() }, &Options::default()).unwrap();
+        assert!(r.markdown.contains("the first 20 training courses"), "{}", r.markdown);
+        assert!(r.markdown.contains(
+            "labelled again after each of these perturbations, one at a time: the stair ahead moved by -1e-6, 1e-6 m."
+        ));
+        let l = lines_of(&r.markdown);
+        let i = l.iter().position(|x| x.starts_with("| stair height (m) | states | walk kept |")).expect("table");
+        assert_eq!(l[i + 2], "| 0.030–0.165 | 8 | 0.875 | 0.750 |", "the empty band 1 has no row");
+        assert_eq!(l[i + 3], "| all heights | 8 | 0.875 | 0.750 |");
+        assert_eq!(l[i + 4], "| ceiling (all heights) | 8 | 0.960 | 0.900 |");
     }
 
     #[test]

@@ -238,6 +238,16 @@ impl Episode {
         b
     }
 
+    /// Adds `dv` (m/s) to every link's horizontal velocity: a small push
+    /// that moves no collider (for perturbation checks).
+    pub fn push(&mut self, dv: f64) {
+        for h in &self.links {
+            let b = &mut self.bodies[*h];
+            let lv = b.linvel();
+            b.set_linvel(lv + Vector::new(dv as f32, 0.0), true);
+        }
+    }
+
     /// Switches controller, keeping the FSM state (seed §2.2: transitions
     /// between the FSMs happen at foot placements, states 0 and 2).
     pub fn switch_gait(&mut self, gait: usize) {

@@ -296,11 +296,28 @@ pub struct QueryState {
     /// episode at this touchdown, switched to that controller, on the stair
     /// the state describes (or none, when no stair is ahead).
     pub outcomes: Vec<TrialResult>,
+    /// Per perturbation asked of [`course_queries`], per controller: the same
+    /// trial from the perturbed state. Empty when none were asked or no stair
+    /// is ahead.
+    pub perturbed: Vec<Vec<TrialResult>>,
+}
+
+/// A change to a course state far below what its features resolve, to see
+/// whether a label survives it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Perturbation {
+    /// The stair ahead, and the course past it, moved by this many metres
+    /// (the level the body stands on ends that much later).
+    StairShift(f64),
+    /// Every link's horizontal velocity changed by this many m/s ([`Episode::push`]).
+    Push(f64),
 }
 
 /// Runs one course like [`run_course`] and labels every queried touchdown
 /// (see [`QueryState`]): the states a supervisor meets on real courses, for
-/// dataset aggregation.
+/// dataset aggregation. With `perturbations`, each state with a stair ahead
+/// is labelled again after each of them: whether a label holds when the
+/// state changes by less than any feature resolves.
 #[allow(clippy::too_many_arguments)]
 pub fn course_queries(
     gaits: &Arc<GaitSet>,
@@ -310,6 +327,7 @@ pub fn course_queries(
     terrain: &Terrain,
     start: &Stance,
     policy: &Policy,
+    perturbations: &[Perturbation],
 ) -> (CourseResult, Vec<QueryState>) {
     let mut out = Vec::new();
     let mut n = 0usize;
@@ -318,10 +336,51 @@ pub fn course_queries(
         n += 1;
         let Some(x) = course_state(td, &ep.terrain, dc, cc) else { return };
         let edge = queried_stair(td, &ep.terrain, dc).map(|s| s.x);
-        let outcomes = (0..ep.gaits.gaits.len()).map(|g| trial_from(ep, g, edge, reference, dc)).collect();
-        out.push(QueryState { touchdown: k, time_s: td.time_s, x, chosen, stair_ahead: edge.is_some(), outcomes });
+        let ng = ep.gaits.gaits.len();
+        let outcomes = (0..ng).map(|g| trial_from(ep, g, edge, reference, dc)).collect();
+        let perturbed = match edge {
+            Some(e) => perturbations
+                .iter()
+                .map(|&pert| (0..ng).map(|g| perturbed_trial_from(ep, g, e, pert, reference, dc)).collect())
+                .collect(),
+            None => Vec::new(),
+        };
+        out.push(QueryState {
+            touchdown: k,
+            time_s: td.time_s,
+            x,
+            chosen,
+            stair_ahead: edge.is_some(),
+            outcomes,
+            perturbed,
+        });
     });
     (res, out)
+}
+
+/// [`trial_from`] after `pert`; the stair to climb is the one at `edge`.
+fn perturbed_trial_from(
+    ep: &Episode,
+    g: usize,
+    edge: f64,
+    pert: Perturbation,
+    reference: &Reference,
+    dc: &DatasetConfig,
+) -> TrialResult {
+    let mut ahead = ep.clone();
+    let edge = match pert {
+        Perturbation::StairShift(dx) => {
+            let stairs = ep.terrain.stairs.iter().map(|s| if s.x >= edge { Stair { x: s.x + dx, h: s.h } } else { *s });
+            ahead.move_terrain(Terrain::with_stairs(stairs.collect()));
+            edge + dx
+        }
+        Perturbation::Push(dv) => {
+            ahead.push(dv);
+            edge
+        }
+    };
+    ahead.switch_gait(g);
+    trial(&mut ahead, Some(edge), reference, dc)
 }
 
 /// The stair a touchdown's extended state describes: the first not yet
