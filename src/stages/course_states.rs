@@ -117,6 +117,14 @@ impl Stage for CourseStates {
                 ),
             });
         }
+        for (key, list) in [("label_shifts_m", &p.label_shifts_m), ("label_pushes_mps", &p.label_pushes_mps)] {
+            if let Some(bad) = list.iter().flatten().find(|v| !v.is_finite()) {
+                return Err(ParamError {
+                    key: Some(key.into()),
+                    message: format!("expected finite numbers, got {bad}"),
+                });
+            }
+        }
         SupervisorEval::check(&p.supervisor)
     }
     fn run(p: &CourseStatesParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {

@@ -37,7 +37,8 @@ const fn list(name: &'static str, doc: &'static str) -> InputDecl {
 
 impl Stage for Report {
     const KIND: &'static str = "report";
-    const VERSION: u32 = 4;
+    // v5: the label-repeatability table in the supervisor section.
+    const VERSION: u32 = 5;
     const DOC: &'static str = "Markdown tables and SVG figures of the wired results (seed 001 Table 1, stair regions, calibration, supervisor, gait tuning, seed 000 Figs. 12–13)";
     type Params = ReportParams;
     fn inputs() -> Vec<InputDecl> {

@@ -331,7 +331,13 @@ fn repeatability(b: &mut Builder, cs: &StageMetrics, controllers: &[&str]) {
     }
     let courses = cs.param("perturbed_courses").and_then(|v| v.as_u64());
     b.para(&format!(
-        "How far a label can be predicted at all (stage `{}`): the states with a stair ahead of {} were          labelled again after each of these perturbations, one at a time: {}. They are far below what any          feature resolves (rapier steps in f32, whose positions ten metres out are about 1e-6 m apart), yet          they change outcomes. *Kept* is the share of states whose label every perturbation kept. The          *ceiling* row is the mean share of the majority among each state's labels (original and perturbed):          were the labels of such indistinguishable states independent draws, no classifier of the state could          be more accurate on these states; from so few draws per state the estimate is optimistic.",
+        "How far a label can be predicted at all (stage `{}`): the states with a stair ahead of {} were \
+         labelled again after each of these perturbations, one at a time: {}. They are far below what any \
+         feature resolves (rapier steps in f32, whose positions ten metres out are about 1e-6 m apart), yet \
+         they change outcomes. *Kept* is the share of states whose label every perturbation kept. The \
+         *ceiling* row is the mean share of the majority among each state's labels (original and perturbed): \
+         were the labels of such indistinguishable states independent draws, no classifier of the state could \
+         be more accurate on these states; from so few draws per state the estimate is optimistic.",
         cs.stage,
         courses.map_or("every training course".to_string(), |c| format!("the first {c} training courses")),
         what.join("; "),
