@@ -16,6 +16,11 @@ pub trait TransitionModel: Send + Sync {
     fn targets(&self) -> &[String];
     /// Per target (mean, variance incl. noise), original units.
     fn predict(&self, z: &[f64]) -> Vec<(f64, f64)>;
+    /// Per target, the noise variance included in [`TransitionModel::predict`]'s
+    /// (the rest is the model's own uncertainty); by default none.
+    fn noise_variance(&self) -> Vec<f64> {
+        vec![0.0; self.targets().len()]
+    }
     /// Per row of observed transitions (inputs z, targets y, a group per row):
     /// per target, y − μ(z), with μ predicted without the row's own group
     /// where the model can do that (a GP: see
@@ -42,6 +47,9 @@ impl TransitionModel for crate::gp::GprModel {
     }
     fn predict(&self, z: &[f64]) -> Vec<(f64, f64)> {
         crate::gp::GprModel::predict(self, z)
+    }
+    fn noise_variance(&self) -> Vec<f64> {
+        self.outputs.iter().map(|o| o.y_scale * o.y_scale * o.kernel.noise_variance()).collect()
     }
     fn group_residuals(&self, z: &[Vec<f64>], y: &[Vec<f64>], group: &[usize]) -> Vec<Vec<f64>> {
         self.group_held_out_residuals(z, y, group)
@@ -74,6 +82,9 @@ impl TransitionModel for LinearGaussian {
             .zip(&self.noise_var)
             .map(|((row, c), v)| (row.iter().zip(z).map(|(a, x)| a * x).sum::<f64>() + c, *v))
             .collect()
+    }
+    fn noise_variance(&self) -> Vec<f64> {
+        self.noise_var.clone()
     }
 }
 

@@ -257,6 +257,9 @@ pub struct ModelEnv<'a> {
     pub exit_reward: f64,
     /// Per model target: the standard deviation of its per-episode offset (empty = none).
     pub episode_sd: Vec<f64>,
+    /// With [`ModelEnv::with_uncertainty_exit`]: the ratio c, and per target
+    /// the model's noise variance.
+    uncertainty_exit: Option<(f64, Vec<f64>)>,
 }
 
 impl<'a> ModelEnv<'a> {
@@ -304,7 +307,29 @@ impl<'a> ModelEnv<'a> {
             u_range,
             exit_reward,
             episode_sd: Vec::new(),
+            uncertainty_exit: None,
         })
+    }
+
+    /// Ends an episode with the exit reward at a transition whose model
+    /// variance beyond the noise exceeds c² times the noise variance for some
+    /// target (not in the seed): where the model's own uncertainty outgrows
+    /// the noise it was fitted with, it is guessing, and a policy trained
+    /// there learns the model's errors rather than the robot's dynamics.
+    ///
+    /// # Panics
+    /// If `c` is not finite and positive.
+    pub fn with_uncertainty_exit(mut self, c: f64) -> Self {
+        assert!(c.is_finite() && c > 0.0, "uncertainty exit ratio {c}");
+        self.uncertainty_exit = Some((c, self.model.noise_variance()));
+        self
+    }
+
+    /// Whether the model's uncertainty at this prediction ends the episode (see [`ModelEnv::with_uncertainty_exit`]).
+    fn too_uncertain(&self, pred: &[(f64, f64)]) -> bool {
+        self.uncertainty_exit
+            .as_ref()
+            .is_some_and(|(c, noise)| pred.iter().zip(noise).any(|(p, nv)| p.1 - nv > c * c * nv))
     }
 
     /// Per-episode offsets with these standard deviations, one per model target in target order.
@@ -376,6 +401,9 @@ impl<'a> ModelEnv<'a> {
     pub fn step_in_episode<R: Rng>(&self, x: &[f64], u: f64, offsets: &[f64], rng: &mut R) -> (Vec<f64>, f64, bool) {
         let u = u.clamp(self.u_range.0, self.u_range.1);
         let mut pred = self.model.predict(&self.z(x, u));
+        if self.too_uncertain(&pred) {
+            return (x.to_vec(), self.exit_reward, true);
+        }
         for ((p, o), sd) in pred.iter_mut().zip(offsets).zip(&self.episode_sd) {
             *p = (p.0 + o, p.1 - sd * sd);
         }
@@ -411,7 +439,7 @@ impl<'a> ModelEnv<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rl::model::LinearGaussian;
+    use crate::rl::model::{LinearGaussian, TransitionModel};
 
     fn model(features: &[&str], targets: &[&str], a: Vec<Vec<f64>>, c: Vec<f64>, var: f64) -> LinearGaussian {
         LinearGaussian {
@@ -471,6 +499,40 @@ mod tests {
             v += m * m / episodes as f64;
         }
         assert!((v - 0.0005).abs() < 0.0001, "{v}");
+    }
+
+    /// A model whose variance grows with |u| beyond its noise variance 0.01.
+    struct Widening;
+    impl TransitionModel for Widening {
+        fn features(&self) -> &[String] {
+            static F: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+            F.get_or_init(|| vec!["roll_rad".into(), "u_rad".into()])
+        }
+        fn targets(&self) -> &[String] {
+            static T: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+            T.get_or_init(|| vec!["next_roll_rad".into()])
+        }
+        fn predict(&self, z: &[f64]) -> Vec<(f64, f64)> {
+            vec![(0.0, 0.01 + z[1] * z[1])]
+        }
+        fn noise_variance(&self) -> Vec<f64> {
+            vec![0.01]
+        }
+    }
+
+    #[test]
+    fn an_uncertain_model_ends_the_episode_where_its_variance_outgrows_the_noise() {
+        let env = ModelEnv::new(&Widening, Task::Stepping, vec![-10.0], vec![10.0], 0.0, (-1.0, 1.0), -0.07)
+            .unwrap()
+            .with_uncertainty_exit(1.0);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        // Model variance beyond the noise: u² = 0.0081 < 0.01 goes on, 0.0121 > 0.01 exits.
+        assert!(!env.step(&[0.0], 0.09, &mut rng).2);
+        let (next, r, done) = env.step(&[0.3], -0.11, &mut rng);
+        assert!(done && r == -0.07 && next == vec![0.3]);
+        // Without the option the same step goes on.
+        let plain = ModelEnv::new(&Widening, Task::Stepping, vec![-10.0], vec![10.0], 0.0, (-1.0, 1.0), -0.07).unwrap();
+        assert!(!plain.step(&[0.3], -0.11, &mut rng).2);
     }
 
     #[test]

@@ -36,7 +36,12 @@
 //! reason shows in `examples/model_policy_ranking.rs`: the GP model ranks the
 //! hand-made law's gains differently from the simulator (its best gain on
 //! θ_roll is about −0.5, the simulator's −1), so a learner that finds the
-//! model's optimum cannot reach the simulator's.
+//! model's optimum cannot reach the simulator's. A third, `uncertainty_exit`
+//! (model episodes end where the GP's own variance exceeds its noise
+//! variance), is off too (`pipelines/tune_uncertainty.toml`, c = 1, its
+//! report): at iteration 3 stepping 0.363° against 0.208°, walking 0.146
+//! against 0.188 m/s (paired Δ −0.042 [−0.072, −0.012] m/s), no falls either
+//! way.
 
 use anyhow::Context;
 
@@ -79,6 +84,8 @@ crate::stage_params! {
         linear: bool = false, unit "";
         /// Give each model episode a persistent offset per GP target, drawn with the between-episode variance of the GP's residuals on `data` (rows grouped by table and `meta_rollout`; one-way random-effects estimate), the per-section noise shrunk to match (not in the seed): disturbances that last an episode (trunk mass, friction) then persist on the model too, instead of being white noise.
         episode_offsets: bool = false, unit "";
+        /// End a model episode with the exit reward at a transition where, for some GP target, the model's own variance exceeds this many squared times its noise variance (not in the seed; none = never): keeps the actor where the model has data.
+        uncertainty_exit: Option<f64> = None, unit "";
         /// Seed of the learner's random streams (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
         /// Learning iteration: each has its own random stream.
@@ -303,6 +310,9 @@ pub fn model_env<'m>(
     if p.episode_offsets {
         env = env.with_episode_offsets(episode_offset_sd(model, data_paths)?);
     }
+    if let Some(c) = p.uncertainty_exit {
+        env = env.with_uncertainty_exit(c);
+    }
     Ok((env, data))
 }
 
@@ -386,6 +396,11 @@ impl Stage for RlTrain {
         check_learning_rates(p.gamma, p.alpha, p.beta, p.sigma_max)?;
         if p.episodes == 0 || p.sections == 0 || p.grid == Some(0) {
             return err("episodes", "episodes, sections and grid must be at least 1".into());
+        }
+        if let Some(c) = p.uncertainty_exit {
+            if !(c.is_finite() && c > 0.0) {
+                return err("uncertainty_exit", format!("expected a positive ratio, got {c}"));
+            }
         }
         if let Some(a) = p.average_last {
             if !(0.0..=1.0).contains(&a) {
