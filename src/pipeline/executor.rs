@@ -796,9 +796,20 @@ fn materialize(inst: &Instance, cache: &Path, ws: &Path, st: &mut StageState) ->
             if dst.is_dir() {
                 remove_any(&dst)?;
             }
-            fs::rename(&staged, &dst)?;
+            rename_into_place(&staged, &dst)?;
         }
         st.outputs.insert(name.clone(), state::record_output(ws, rel)?);
+    }
+    Ok(())
+}
+
+/// Renames the file `staged` onto `dst`. Where both are already links to the
+/// same file (an output put in place again from the same cache entry),
+/// rename(2) does nothing and leaves `staged` behind: it is removed then.
+fn rename_into_place(staged: &Path, dst: &Path) -> std::io::Result<()> {
+    fs::rename(staged, dst)?;
+    if staged.symlink_metadata().is_ok() {
+        fs::remove_file(staged)?;
     }
     Ok(())
 }
@@ -919,4 +930,28 @@ pub fn status(p: &Pipeline, workspace: &Path, verify: bool) -> Vec<StageStatus> 
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn putting_a_file_in_place_over_a_link_to_itself_leaves_no_staged_copy() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cached, dst, staged) =
+            (dir.path().join("cached"), dir.path().join("out"), dir.path().join(".out.incoming"));
+        fs::write(&cached, b"report").unwrap();
+        fs::hard_link(&cached, &dst).unwrap();
+        fs::hard_link(&cached, &staged).unwrap();
+        rename_into_place(&staged, &dst).unwrap();
+        assert!(!staged.exists(), "the staged link is left behind");
+        assert_eq!(fs::read(&dst).unwrap(), b"report");
+        // The ordinary case: a new file replaces the old one.
+        fs::write(&staged, b"new").unwrap();
+        rename_into_place(&staged, &dst).unwrap();
+        assert!(!staged.exists());
+        assert_eq!(fs::read(&dst).unwrap(), b"new");
+        assert_eq!(fs::read(&cached).unwrap(), b"report", "the cached copy is untouched");
+    }
 }
