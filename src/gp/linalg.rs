@@ -213,7 +213,7 @@ pub struct Scratch {
     pub gram: Option<Mat<f64>>,
     /// L⁻¹ of a Cholesky factor (see [`lower_buffer`]).
     pub l_inv: Option<Mat<f64>>,
-    /// (L Lᵀ)⁻¹ or a scaled copy of it (zeroed before use).
+    /// (L Lᵀ)⁻¹ or a scaled copy of it, possibly only its lower triangle (the part read is zeroed before use).
     pub inverse: Option<Mat<f64>>,
     /// Squared distances of the inputs (isotropic kernels; see
     /// `Kernel::gram_from_sq_dist`): the same for every evaluation of a
@@ -544,14 +544,15 @@ pub(crate) mod tests {
         chol_in_place(&mut l, "a").unwrap();
         // The lower inverse: the same bits as the full one below the diagonal, the upper left alone.
         let full = inverse_from_chol_fast(&l);
-        let mut scratch = Scratch { inverse: Some(Mat::from_fn(n, n, |_, _| f64::NAN)), ..Default::default() };
+        const UNTOUCHED: f64 = 1234.5;
+        let mut scratch = Scratch { inverse: Some(Mat::from_fn(n, n, |_, _| UNTOUCHED)), ..Default::default() };
         let low = inverse_lower_from_chol_in(&l, &mut scratch);
         for j in 0..n {
             for i in 0..n {
                 if i >= j {
                     assert_eq!(low[(i, j)].to_bits(), full[(i, j)].to_bits(), "({i}, {j})");
                 } else {
-                    assert!(low[(i, j)].is_nan(), "({i}, {j}) was written");
+                    assert_eq!(low[(i, j)], UNTOUCHED, "({i}, {j}) was written");
                 }
             }
         }
@@ -574,7 +575,8 @@ pub(crate) mod tests {
         assert!((0..3).all(|j| (0..n).all(|i| got[(i, j)].to_bits() == two[(i, j)].to_bits())));
         // Scaling the lower triangle: S M S there, the upper untouched.
         let s: Vec<f64> = (0..n).map(|i| 0.5 + 0.001 * i as f64).collect();
-        let (mut m, mut m_full) = (lower.clone(), a.clone());
+        let mut m = Mat::from_fn(n, n, |i, j| if i >= j { a[(i, j)] } else { UNTOUCHED });
+        let mut m_full = a.clone();
         scale_lower_rows_and_cols(&mut m, &s);
         scale_rows_and_cols(&mut m_full, &s);
         for j in 0..n {
@@ -582,7 +584,7 @@ pub(crate) mod tests {
                 if i >= j {
                     assert_eq!(m[(i, j)].to_bits(), m_full[(i, j)].to_bits());
                 } else {
-                    assert!(m[(i, j)].is_nan());
+                    assert_eq!(m[(i, j)], UNTOUCHED);
                 }
             }
         }

@@ -92,7 +92,9 @@ pub enum Dirty {
     /// `None`: the key is absent on that side (the stage's code gained or lost a parameter).
     ParamChanged {
         key: String,
+        #[serde(skip_serializing_if = "Option::is_none")]
         old: Option<serde_json::Value>,
+        #[serde(skip_serializing_if = "Option::is_none")]
         new: Option<serde_json::Value>,
     },
     SeedChanged {
@@ -471,6 +473,10 @@ mod tests {
         assert_eq!((key.as_str(), o, n), ("label_shifts_m", None, Some(serde_json::Value::Null)));
         let why = Dirty::ParamChanged { key, old: None, new: Some(serde_json::Value::Null) }.to_string();
         assert_eq!(why, "the stage gained the parameter `label_shifts_m` (now (unset))");
+        // In --json output an absent side is left out, not written as null.
+        let j =
+            serde_json::to_value(Dirty::ParamChanged { key: "k".into(), old: None, new: Some(json!(null)) }).unwrap();
+        assert!(j.get("old").is_none() && j.get("new") == Some(&json!(null)), "{j}");
         let (key, o, n) = param_diff(&json!({ "bands": 6, "x": 1 }), &old).unwrap();
         assert_eq!((key.as_str(), o, n), ("x", Some(json!(1)), None));
         let (_, o, n) = param_diff(&old, &json!({ "bands": 7 })).unwrap();

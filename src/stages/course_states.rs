@@ -42,15 +42,23 @@
 //! the course past it, moved by each shift (1e-6 m is about one step of
 //! rapier's f32 positions ten metres out), or every link's horizontal
 //! velocity changed by each push; both far below what a feature resolves.
-//! Metrics `perturbed_rows`, per controller
+//! A shift changes the terrain's colliders, which rapier stores in f32
+//! (centres 10–100 m out, 1–8e-6 m apart) and whose contact caches it
+//! then rebuilds: tiny shifts can round away, and the rest also perturb the
+//! solver's path; pushes touch no collider. Metrics (only when some row
+//! was perturbed): `perturbed_rows`, `perturbed_trials_identical_rate` (share of
+//! perturbed trials whose reason and time equal the unperturbed trial's:
+//! perturbations that changed nothing), and per controller
 //! `perturbation_agreement_<controller>` (share of those rows whose perturbed
-//! labels all equal the label; also per band,
-//! `band<k>_perturbation_agreement_<controller>`) and
+//! labels all equal the label; also per band, with `band<k>_perturbed_rows`,
+//! `band<k>_perturbation_agreement_<controller>`),
 //! `perturbation_ceiling_accuracy_<controller>` (mean over the rows of the
 //! majority's share among the label and its perturbed labels: were the
 //! labels of such nearby states independent draws, no classifier of the
-//! state could do better on these rows; with few perturbations an
-//! optimistic bound).
+//! state could do better on these rows; optimistic, since even a coin flip
+//! shows a majority share of about 0.69 over five draws) and
+//! `perturbed_rows_accuracy_<controller>` (the driving classifier's
+//! accuracy on the same rows).
 
 use std::sync::Arc;
 
@@ -90,7 +98,8 @@ pub struct CourseStates;
 
 impl Stage for CourseStates {
     const KIND: &'static str = "course_states";
-    const VERSION: u32 = 3;
+    // v4: perturbation metrics (perturbed_rows_accuracy_*, perturbed_trials_identical_rate).
+    const VERSION: u32 = 4;
     const DOC: &'static str =
         "the states the supervisor queries on random training courses (their own seeds), each labelled for every \
          controller by simulating the dataset's trial from a clone of that state (dataset aggregation)";
@@ -197,19 +206,36 @@ impl Stage for CourseStates {
             m.insert(format!("accuracy_{name}"), right as f64 / nr);
         }
         // Label repeatability: on rows labelled again after each perturbation,
-        // how often every label agrees, and the accuracy of predicting the
+        // how often every label agrees, the accuracy of predicting the
         // majority of those labels (what a classifier that cannot resolve the
         // perturbations could at best reach on these rows, were the labels
-        // independent draws; with few perturbations an optimistic bound).
-        let perturbed: Vec<&QueryState> = rows.iter().map(|(_, q)| *q).filter(|q| !q.perturbed.is_empty()).collect();
-        if !perturbations.is_empty() {
-            m.insert("perturbed_rows".into(), perturbed.len() as f64);
-            let np = perturbed.len().max(1) as f64;
+        // independent draws; with few perturbations an optimistic bound), and
+        // the driving classifier's accuracy on the same rows.
+        let pidx: Vec<usize> = (0..rows.len()).filter(|&i| !rows[i].1.perturbed.is_empty()).collect();
+        if !pidx.is_empty() {
+            let perturbed: Vec<&QueryState> = pidx.iter().map(|&i| rows[i].1).collect();
+            let np = pidx.len() as f64;
+            m.insert("perturbed_rows".into(), np);
+            // Trials whose outcome (reason and time) is the unperturbed one to the step:
+            // a perturbation that changed nothing (e.g. rounded away) shows here.
+            let mut trials: Vec<bool> = Vec::new();
+            for q in &perturbed {
+                for pr in &q.perturbed {
+                    trials
+                        .extend(pr.iter().zip(&q.outcomes).map(|(a, b)| a.reason == b.reason && a.time_s == b.time_s));
+                }
+            }
+            m.insert(
+                "perturbed_trials_identical_rate".into(),
+                trials.iter().filter(|&&t| t).count() as f64 / trials.len().max(1) as f64,
+            );
             for g in 0..ng {
                 let name = &gaits.gaits[g].name;
                 let (agree, ceiling) = repeatability(&perturbed, g);
                 m.insert(format!("perturbation_agreement_{name}"), agree / np);
                 m.insert(format!("perturbation_ceiling_accuracy_{name}"), ceiling / np);
+                let right = pidx.iter().filter(|&&i| (probs[i][g] > 0.5) == ok(rows[i].1, g)).count();
+                m.insert(format!("perturbed_rows_accuracy_{name}"), right as f64 / np);
             }
         }
         m.insert("rows".into(), rows.len() as f64);

@@ -39,9 +39,10 @@
 //! model's optimum cannot reach the simulator's. A third, `uncertainty_exit`
 //! (model episodes end where the GP's own variance exceeds its noise
 //! variance), is off too (`pipelines/tune_uncertainty.toml`, c = 1, its
-//! report): at iteration 3 stepping 0.363° against 0.208°, walking 0.146
-//! against 0.188 m/s (paired Δ −0.042 [−0.072, −0.012] m/s), no falls either
-//! way.
+//! report): at iteration 3 walking 0.146 against 0.188 m/s (paired Δ
+//! −0.042 [−0.072, −0.012] m/s), stepping 0.363° against 0.208° (paired Δ
+//! 0.154 [−0.162, 0.470]°: not separated on 5 seeds, and one seed's error
+//! grew), no falls either way.
 
 use anyhow::Context;
 

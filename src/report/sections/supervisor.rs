@@ -330,17 +330,22 @@ fn repeatability(b: &mut Builder, cs: &StageMetrics, controllers: &[&str]) {
         what.push(format!("every link's horizontal velocity changed by {} m/s", pushes.join(", ")));
     }
     let courses = cs.param("perturbed_courses").and_then(|v| v.as_u64());
+    let identical = m.get("perturbed_trials_identical_rate").copied();
     b.para(&format!(
         "How far a label can be predicted at all (stage `{}`): the states with a stair ahead of {} were \
          labelled again after each of these perturbations, one at a time: {}. They are far below what any \
-         feature resolves (rapier steps in f32, whose positions ten metres out are about 1e-6 m apart), yet \
-         they change outcomes. *Kept* is the share of states whose label every perturbation kept. The \
-         *ceiling* row is the mean share of the majority among each state's labels (original and perturbed): \
-         were the labels of such indistinguishable states independent draws, no classifier of the state could \
-         be more accurate on these states; from so few draws per state the estimate is optimistic.",
+         feature resolves (rapier steps in f32, whose positions ten metres out are about 1e-6 m apart; a moved \
+         stair also makes rapier rebuild its contact caches, so it perturbs the solver's path too). {} of the \
+         perturbed trials ended exactly as the unperturbed one (same reason, same time). *Kept* is the share \
+         of states whose label every perturbation kept. The *ceiling* row is the mean share of the majority \
+         among each state's labels (original and perturbed): were the labels of such indistinguishable states \
+         independent draws, no classifier of the state could be more accurate on these states; it is \
+         optimistic (over five draws even a coin flip shows a majority share of about 0.69). The last row is \
+         the driving classifiers' accuracy on the same states.",
         cs.stage,
         courses.map_or("every training course".to_string(), |c| format!("the first {c} training courses")),
         what.join("; "),
+        identical.map_or("An unknown share".to_string(), |r| format!("A share {}", fixed(Some(r), 3))),
     ));
     let mut header = vec!["stair height (m)".to_string(), "states".to_string()];
     header.extend(controllers.iter().map(|c| format!("{} kept", display(c))));
@@ -364,6 +369,9 @@ fn repeatability(b: &mut Builder, cs: &StageMetrics, controllers: &[&str]) {
     t.push(row);
     let mut row = vec!["ceiling (all heights)".to_string(), count(g("perturbed_rows"))];
     row.extend(controllers.iter().map(|c| fixed(g(&format!("perturbation_ceiling_accuracy_{c}")), 3)));
+    t.push(row);
+    let mut row = vec!["driving classifier's accuracy (all heights)".to_string(), count(g("perturbed_rows"))];
+    row.extend(controllers.iter().map(|c| fixed(g(&format!("perturbed_rows_accuracy_{c}")), 3)));
     t.push(row);
     b.table(&t);
 }
@@ -479,6 +487,9 @@ mod tests {
             ("perturbation_agreement_high_step", 0.75),
             ("perturbation_ceiling_accuracy_walk", 0.96),
             ("perturbation_ceiling_accuracy_high_step", 0.9),
+            ("perturbed_rows_accuracy_walk", 0.875),
+            ("perturbed_rows_accuracy_high_step", 0.625),
+            ("perturbed_trials_identical_rate", 0.9),
         ];
         let mut cs = sm("course_states", &kv);
         cs.params = Some(serde_json::json!({ "label_shifts_m": [-1e-6, 1e-6], "perturbed_courses": 20 }));
@@ -488,11 +499,13 @@ mod tests {
         assert!(r.markdown.contains(
             "labelled again after each of these perturbations, one at a time: the stair ahead moved by -1e-6, 1e-6 m."
         ));
+        assert!(r.markdown.contains("A share 0.900 of the perturbed trials ended exactly as the unperturbed one"));
         let l = lines_of(&r.markdown);
         let i = l.iter().position(|x| x.starts_with("| stair height (m) | states | walk kept |")).expect("table");
         assert_eq!(l[i + 2], "| 0.030–0.165 | 8 | 0.875 | 0.750 |", "the empty band 1 has no row");
         assert_eq!(l[i + 3], "| all heights | 8 | 0.875 | 0.750 |");
         assert_eq!(l[i + 4], "| ceiling (all heights) | 8 | 0.960 | 0.900 |");
+        assert_eq!(l[i + 5], "| driving classifier's accuracy (all heights) | 8 | 0.875 | 0.625 |");
     }
 
     #[test]
