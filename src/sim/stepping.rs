@@ -156,9 +156,9 @@ pub(crate) fn add_box(
 }
 
 /// Adds `dv` (m/s) to the horizontal velocity of every body: a push through the COM.
-pub(crate) fn push_x(w: &mut PhysicsWorld, bodies: &[RigidBodyHandle], dv: f64) {
+pub(crate) fn push_x(set: &mut RigidBodySet, bodies: &[RigidBodyHandle], dv: f64) {
     for &h in bodies {
-        let b = &mut w.bodies[h];
+        let b = &mut set[h];
         let lv = b.linvel();
         b.set_linvel(Vector::new(lv.x + dv as f32, lv.y), true);
     }
@@ -313,7 +313,7 @@ impl SteppingSim {
             sim.w.step();
         }
         let v0 = sim.cfg.start_velocity_m_s * (2.0 * rng.random::<f64>() - 1.0);
-        push_x(&mut sim.w, &sim.bodies, v0);
+        push_x(&mut sim.w.bodies, &sim.bodies, v0);
         // One-cycle ramp of amplitude and lift, phase from 0 to 2π.
         let dphi = 2.0 * PI * sim.cfg.freq_hz * DT;
         while sim.phase < 2.0 * PI {
@@ -370,7 +370,7 @@ impl SteppingSim {
 
     /// A lateral push: `dv` (m/s, + = right) added to every body's velocity.
     pub fn push(&mut self, dv: f64) {
-        push_x(&mut self.w, &self.bodies, dv);
+        push_x(&mut self.w.bodies, &self.bodies, dv);
     }
 
     /// Applies u(k) (clamped to [u_min, u_max]) until the next section.

@@ -127,7 +127,7 @@ impl WalkingSim {
             sim.w.step();
         }
         let v0 = sim.cfg.start_velocity_m_s * (2.0 * rng.random::<f64>() - 1.0);
-        push_x(&mut sim.w, &sim.bodies, v0);
+        push_x(&mut sim.w.bodies, &sim.bodies, v0);
         let dphi = 2.0 * PI * sim.cfg.freq_hz * DT;
         let steps = (2.0 * PI / dphi).round() as usize;
         for i in 0..steps {
@@ -212,7 +212,7 @@ impl WalkingSim {
 
     /// A fore-aft push: `dv` (m/s, + = forward) added to every body's velocity.
     pub fn push(&mut self, dv: f64) {
-        push_x(&mut self.w, &self.bodies, dv);
+        push_x(&mut self.w.bodies, &self.bodies, dv);
     }
 
     /// Applies u(k) (clamped) for one step, to the next section φ = (k+1)π.

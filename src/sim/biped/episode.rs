@@ -241,11 +241,7 @@ impl Episode {
     /// Adds `dv` (m/s) to every link's horizontal velocity: a small push
     /// that moves no collider (for perturbation checks).
     pub fn push(&mut self, dv: f64) {
-        for h in &self.links {
-            let b = &mut self.bodies[*h];
-            let lv = b.linvel();
-            b.set_linvel(lv + Vector::new(dv as f32, 0.0), true);
-        }
+        crate::sim::stepping::push_x(&mut self.bodies, &self.links, dv);
     }
 
     /// Switches controller, keeping the FSM state (seed §2.2: transitions
