@@ -237,3 +237,88 @@ fn course_states_are_labelled_per_controller_by_simulation() {
         }
     }
 }
+
+/// A trial's log answers the trial of the same run started at each of its
+/// later touchdowns exactly as simulating it afresh does (every field to
+/// the bit), for a run that climbs (the high step at a 15 cm
+/// stair) and one that falls there (the walk); and it does answer some.
+#[test]
+fn a_trial_log_replays_the_later_trials_of_its_run_bit_for_bit() {
+    use gaitlab::sim::biped::dataset::{trial, trial_logged};
+    use gaitlab::sim::biped::{Episode, Fsm, StepEvent};
+    let gaits = Arc::new(seed_three());
+    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
+    let reference = Reference::build(&gaits, &dc);
+    let start = start_stance(&gaits, &dc).unwrap();
+    let edge = 1.2;
+    for g in [2, 0] {
+        let terrain = Terrain::with_stairs(vec![Stair { x: edge, h: 0.15 }]);
+        let mut run = Episode::new(gaits.clone(), terrain, &start.body, Fsm { gait: g, state: 0 }).with_dt(dc.dt_s);
+        let (first, log) = trial_logged(&mut run.clone(), Some(edge), &reference, &dc);
+        let (mut answered, mut touchdowns) = (0, 0);
+        while run.time < first.time_s - 1e-9 {
+            match run.step() {
+                StepEvent::Fall(_) => break,
+                StepEvent::Touchdown(_) => {
+                    touchdowns += 1;
+                    let fresh = trial(&mut run.clone(), Some(edge), &reference, &dc);
+                    if let Some(replayed) = log.replay(run.time, run.hip().0, &dc) {
+                        answered += 1;
+                        assert_eq!(replayed, fresh, "gait {g}, touchdown at {} s", run.time);
+                    }
+                }
+                StepEvent::None => {}
+            }
+        }
+        assert!(answered > 0 && touchdowns > 1, "gait {g} ({first:?}): {answered} of {touchdowns} replayed");
+    }
+}
+
+/// The oracle replaying its running controller's look-ahead drives every
+/// course exactly as the oracle that simulates each look-ahead afresh.
+#[test]
+fn the_oracle_with_replayed_look_aheads_equals_the_oracle_without() {
+    use gaitlab::sim::biped::supervisor::{random_course, run_course_without_replay};
+    let gaits = Arc::new(GaitSet::builtin());
+    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
+    let cc = CourseConfig { stairs: 2, horizon_s: 10.0, ..CourseConfig::default() };
+    let reference = Reference::build(&gaits, &dc);
+    let start = start_stance(&gaits, &dc).unwrap();
+    for c in 0..3 {
+        let course = random_course(&cc, 7 + c);
+        let with = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Oracle);
+        let without = run_course_without_replay(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Oracle);
+        assert_eq!(with, without, "course {c}");
+    }
+}
+
+/// Courses run for several policies at once, sharing what their choices
+/// share, give each policy exactly its separate run: two identical
+/// supervisors (sharing everything), the walk and the high step alone, and
+/// the oracle.
+#[test]
+fn shared_course_runs_equal_separate_runs() {
+    use gaitlab::sim::biped::supervisor::{random_course, run_course_shared};
+    let gaits = Arc::new(seed_three());
+    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
+    let cc = CourseConfig { stairs: 3, horizon_s: 10.0, ..CourseConfig::default() };
+    let reference = Reference::build(&gaits, &dc);
+    let start = start_stance(&gaits, &dc).unwrap();
+    let policies = [
+        Policy::Classifiers(rules()),
+        Policy::Single(0),
+        Policy::Oracle,
+        Policy::Single(2),
+        Policy::Classifiers(rules()),
+    ];
+    let refs: Vec<&Policy> = policies.iter().collect();
+    for c in 0..3 {
+        let course = random_course(&cc, 40 + c);
+        let shared = run_course_shared(&gaits, &reference, &dc, &cc, &course, &start, &refs);
+        for (p, policy) in policies.iter().enumerate() {
+            let alone = run_course(&gaits, &reference, &dc, &cc, &course, &start, policy);
+            assert_eq!(shared[p], alone, "course {c}, policy {p}");
+        }
+        assert_eq!(shared[0], shared[4]);
+    }
+}

@@ -23,7 +23,13 @@ use serde::{Deserialize, Serialize};
 
 use super::ep::{ep_fit_in, ep_gradient_in, EpOptions};
 use super::kernel::{sq_distances, Inputs, Kernel};
-use super::laplace::{laplace_gradient_and_sensitivity_in, laplace_mode_in, laplace_predict_latent, NewtonOptions};
+use super::laplace::{
+    laplace_gradient_and_sensitivity_in, laplace_mode_in, laplace_predict_latent_batch, NewtonOptions,
+};
+
+/// Test points per batched solve in [`GpcModel::predict_latent`]: their
+/// right-hand sides (n × 32 values, 0.5 MB at n = 2000) stay in a core's cache.
+const PREDICT_BLOCK: usize = 32;
 use super::likelihood::Likelihood;
 use super::linalg::{b_matrix, chol_in_place, Scratch};
 use super::optimise::{minimize, OptOptions, StopReason};
@@ -463,11 +469,13 @@ impl GpcModel {
     pub fn predict_latent(&self, x: &[Vec<f64>]) -> Vec<(f64, f64)> {
         let l = self.factor();
         let kss = self.kernel.prior_variance();
-        x.par_iter()
-            .map(|row| {
-                let z = self.standardizer.apply(row);
-                let ks = self.kernel.cross(&self.x_train, &z);
-                laplace_predict_latent(&ks, kss, &self.beta, &self.sqrt_w, &l)
+        // Fixed blocks of rows, one batched solve each: the values do not
+        // depend on the blocking or the thread count.
+        x.par_chunks(PREDICT_BLOCK)
+            .flat_map_iter(|rows| {
+                let ks: Vec<Vec<f64>> =
+                    rows.iter().map(|row| self.kernel.cross(&self.x_train, &self.standardizer.apply(row))).collect();
+                laplace_predict_latent_batch(&ks, kss, &self.beta, &self.sqrt_w, &l)
             })
             .collect()
     }

@@ -25,7 +25,7 @@ use super::kernel::{Inputs, Kernel};
 use super::likelihood::Likelihood;
 use super::linalg::{
     chol_b_in_place, dot, half_log_det, inverse_lower_from_chol_in, mat_t_vec, par, scale_lower_rows_and_cols,
-    solve_llt_vec, solve_lower, solve_lower_t, sym_lower_mul, Scratch,
+    solve_llt_vec, solve_lower, solve_lower_rows, solve_lower_t, sym_lower_mul, Scratch,
 };
 use super::GpError;
 
@@ -347,6 +347,35 @@ pub fn laplace_predict_latent(ks: &[f64], kss: f64, beta: &[f64], sqrt_w: &[f64]
     let mut v: Vec<f64> = ks.iter().zip(sqrt_w).map(|(k, s)| k * s).collect();
     solve_lower(l, &mut v);
     (mean, (kss - dot(&v, &v)).max(0.0))
+}
+
+/// [`laplace_predict_latent`] at several points (their k* in `ks`) with one
+/// batched solve ([`solve_lower_rows`]): bit for bit the same values.
+pub fn laplace_predict_latent_batch(
+    ks: &[Vec<f64>],
+    kss: f64,
+    beta: &[f64],
+    sqrt_w: &[f64],
+    l: &Mat<f64>,
+) -> Vec<(f64, f64)> {
+    let (n, m) = (l.nrows(), ks.len());
+    let mut rows = vec![0.0; n * m];
+    for (k, kv) in ks.iter().enumerate() {
+        for i in 0..n {
+            rows[i * m + k] = kv[i] * sqrt_w[i];
+        }
+    }
+    solve_lower_rows(l, &mut rows, m);
+    let mut v = vec![0.0; n];
+    ks.iter()
+        .enumerate()
+        .map(|(k, kv)| {
+            for (i, vi) in v.iter_mut().enumerate() {
+                *vi = rows[i * m + k];
+            }
+            (dot(kv, beta), (kss - dot(&v, &v)).max(0.0))
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -156,6 +156,31 @@ pub fn solve_lower(l: &Mat<f64>, b: &mut [f64]) {
     }
 }
 
+/// Solves L X = B for `m` right-hand sides at once, B stored by rows (row i
+/// holds entry i of every right-hand side, `b.len() = n·m`). Each right-hand
+/// side gets exactly the arithmetic of [`solve_lower`] in the same order, so
+/// the results are bit for bit those of solving one at a time; but L is read
+/// once per batch instead of once per right-hand side (at n = 2000 a solve
+/// alone streams 16 MB of L, more than the cache keeps), and the update of a
+/// row runs over contiguous values.
+pub fn solve_lower_rows(l: &Mat<f64>, b: &mut [f64], m: usize) {
+    let n = l.nrows();
+    assert_eq!(b.len(), n * m, "solve_lower_rows: {} values for {n} rows of {m}", b.len());
+    for j in 0..n {
+        let col = l.col_as_slice(j);
+        let (head, tail) = b.split_at_mut((j + 1) * m);
+        let xj = &mut head[j * m..];
+        for x in xj.iter_mut() {
+            *x /= col[j];
+        }
+        for (row, &lij) in tail.chunks_exact_mut(m).zip(&col[j + 1..]) {
+            for (r, x) in row.iter_mut().zip(xj.iter()) {
+                *r -= lij * x;
+            }
+        }
+    }
+}
+
 /// Solves Lᵀ x = b in place (dots with contiguous columns).
 pub fn solve_lower_t(l: &Mat<f64>, b: &mut [f64]) {
     let n = l.nrows();
@@ -442,6 +467,32 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 pub(crate) mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn batched_lower_solves_equal_single_solves_bit_for_bit() {
+        let a = random_spd(37, 5);
+        let mut l = a.clone();
+        chol_in_place(&mut l, "test").unwrap();
+        let m = 5;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let rhs: Vec<Vec<f64>> = (0..m).map(|_| (0..37).map(|_| rng.random::<f64>() - 0.5).collect()).collect();
+        let mut rows = vec![0.0; 37 * m];
+        for (k, r) in rhs.iter().enumerate() {
+            for i in 0..37 {
+                rows[i * m + k] = r[i];
+            }
+        }
+        solve_lower_rows(&l, &mut rows, m);
+        for (k, r) in rhs.iter().enumerate() {
+            let mut x = r.clone();
+            solve_lower(&l, &mut x);
+            let batched: Vec<f64> = (0..37).map(|i| rows[i * m + k]).collect();
+            assert_eq!(batched, x, "right-hand side {k}");
+            // And it is a solution: L x = b.
+            let lx = &l * faer::Mat::from_fn(37, 1, |i, _| x[i]);
+            assert!((0..37).all(|i| (lx[(i, 0)] - r[i]).abs() < 1e-9));
+        }
+    }
 
     pub(crate) fn random_spd(n: usize, seed: u64) -> Mat<f64> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

@@ -104,6 +104,12 @@ fn gpc_model_round_trip_predicts_the_same() {
             assert!((a - b).abs() < 1e-10, "{method:?}");
         }
         assert!(p1[0] > 0.5 && p1[1] < 0.5);
+        // Many rows at once (batched solves over blocks, the last one partial)
+        // give bit for bit what one row at a time gives.
+        let all = m.predict_latent(&raw);
+        for (i, row) in raw.iter().enumerate() {
+            assert_eq!(m.predict_latent(std::slice::from_ref(row))[0], all[i], "{method:?} row {i}");
+        }
         // Training accuracy on this easy problem.
         let pt = m.predict_proba(&raw);
         let acc = pt.iter().zip(&y).filter(|(p, y)| (**p > 0.5) == (**y > 0.0)).count();

@@ -48,7 +48,7 @@ use crate::report::stats::{mcnemar_exact, mean_ci95, wilson, Z95};
 use crate::seed::derive_seed;
 use crate::sim::biped::dataset::{self as ds, DatasetConfig, Reference, Stance};
 use crate::sim::biped::supervisor::{
-    random_course, run_course, Bound, ChoiceRule, Classifier, CourseConfig, CourseResult, Policy,
+    random_course, run_course_shared, Bound, ChoiceRule, Classifier, CourseConfig, CourseResult, Policy,
 };
 use crate::sim::biped::{GaitSet, Side};
 
@@ -231,16 +231,20 @@ pub fn evaluate(
     policies: &[(String, Policy)],
     on_done: &(dyn Fn() + Sync),
 ) -> Vec<Vec<CourseResult>> {
-    let jobs: Vec<(usize, usize)> = (0..policies.len()).flat_map(|p| (0..courses.len()).map(move |c| (p, c))).collect();
-    let flat: Vec<CourseResult> = jobs
+    // One job per course, every policy in it (run_course_shared simulates
+    // what policies share once); results per policy, course order.
+    let refs: Vec<&Policy> = policies.iter().map(|(_, p)| p).collect();
+    let per_course: Vec<Vec<CourseResult>> = courses
         .par_iter()
-        .map(|&(p, c)| {
-            let r = run_course(gaits, reference, dc, cc, &courses[c], start, &policies[p].1);
-            on_done();
+        .map(|course| {
+            let r = run_course_shared(gaits, reference, dc, cc, course, start, &refs);
+            for _ in 0..refs.len() {
+                on_done();
+            }
             r
         })
         .collect();
-    flat.chunks(courses.len().max(1)).map(|c| c.to_vec()).collect()
+    (0..policies.len()).map(|p| per_course.iter().map(|r| r[p].clone()).collect()).collect()
 }
 
 impl SupervisorParams {

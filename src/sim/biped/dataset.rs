@@ -427,32 +427,162 @@ fn trial_from(
     t0: f64,
     x0: f64,
 ) -> TrialResult {
+    run_judged(ep, edge, reference, cfg, t0, x0, None)
+}
+
+/// The success rule of a trial (module docs), fed one touchdown at a time:
+/// the one place that decides, for live trials and replayed logs alike.
+struct Judge<'a> {
+    edge: Option<f64>,
+    cfg: &'a DatasetConfig,
+    t0: f64,
+    climbed: bool,
+    best: f64,
+}
+
+impl<'a> Judge<'a> {
+    fn new(edge: Option<f64>, cfg: &'a DatasetConfig, t0: f64) -> Self {
+        Judge { edge, cfg, t0, climbed: edge.is_none(), best: f64::INFINITY }
+    }
+
+    /// Whether the trial succeeds at a touchdown at `time_s`; the stable-gait
+    /// distance is asked for only where it can decide.
+    fn touchdown(&mut self, time_s: f64, hip_x: f64, heel_x: f64, distance: impl FnOnce() -> f64) -> bool {
+        if let Some(e) = self.edge {
+            if hip_x > e + self.cfg.climb_margin_m && heel_x > e {
+                self.climbed = true;
+            }
+        }
+        if self.climbed && time_s > self.t0 + 0.05 {
+            let d = distance();
+            self.best = self.best.min(d);
+            if d <= self.cfg.stable_threshold {
+                return true;
+            }
+        }
+        false
+    }
+}
+
+/// One touchdown of a logged trial, as the success rule reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct LoggedTouchdown {
+    time_s: f64,
+    hip_x: f64,
+    heel_x: f64,
+    /// Stable-gait distance for the trial's gait.
+    distance: f64,
+}
+
+/// How a logged trial's simulation stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum LogEnd {
+    /// At its last touchdown.
+    Success,
+    /// In the step that ended at this time, the hip at this x.
+    Fall(f64, f64),
+    /// Its horizon ran out: what comes after was not simulated.
+    Horizon,
+}
+
+/// The touchdowns of one trial ([`trial_logged`]), enough to decide the
+/// trial of the same run started at any later touchdown without simulating
+/// it again ([`TrialLog::replay`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialLog {
+    /// The controller the run was under.
+    pub gait: usize,
+    /// The stair the trial was asked to climb.
+    pub edge: Option<f64>,
+    touchdowns: Vec<LoggedTouchdown>,
+    end: LogEnd,
+}
+
+impl TrialLog {
+    /// The trial of this same run (same gait, same stair, no change of
+    /// controller since) started at its touchdown at time `t0` with the hip
+    /// at `x0`, bit for bit what [`trial`] would give from there; `None`
+    /// where that trial would need simulated time the log does not cover.
+    /// Exact because stepping a clone repeats the run to the bit (same f64
+    /// times, same contacts), and a later start only drops touchdowns and
+    /// extends the horizon.
+    pub fn replay(&self, t0: f64, x0: f64, cfg: &DatasetConfig) -> Option<TrialResult> {
+        let mut judge = Judge::new(self.edge, cfg, t0);
+        let result = |judge: &Judge, reason, t: f64, hip_x: f64| TrialResult {
+            reason,
+            time_s: t - t0,
+            distance_m: hip_x - x0,
+            climbed: judge.climbed && self.edge.is_some(),
+            stable_distance: judge.best,
+        };
+        for td in self.touchdowns.iter().filter(|td| td.time_s > t0) {
+            if judge.touchdown(td.time_s, td.hip_x, td.heel_x, || td.distance) {
+                return Some(result(&judge, Reason::Success, td.time_s, td.hip_x));
+            }
+        }
+        match self.end {
+            LogEnd::Fall(t, hip_x) => Some(result(&judge, Reason::Fall, t, hip_x)),
+            // The log's own success needed touchdowns before `t0` (the climb
+            // or the 0.05 s guard): the later trial goes on past it.
+            LogEnd::Success | LogEnd::Horizon => None,
+        }
+    }
+}
+
+/// [`trial`], also returning the log that [`TrialLog::replay`] reads.
+pub fn trial_logged(
+    ep: &mut Episode,
+    edge: Option<f64>,
+    reference: &Reference,
+    cfg: &DatasetConfig,
+) -> (TrialResult, TrialLog) {
+    let (t0, x0) = (ep.time, ep.hip().0);
+    let mut log = TrialLog { gait: ep.fsm.gait, edge, touchdowns: Vec::new(), end: LogEnd::Horizon };
+    let r = run_judged(ep, edge, reference, cfg, t0, x0, Some(&mut log));
+    (r, log)
+}
+
+/// The trial loop: steps `ep` under its gait until success, fall or the
+/// horizon, judging every touchdown, and fills `log` if given.
+fn run_judged(
+    ep: &mut Episode,
+    edge: Option<f64>,
+    reference: &Reference,
+    cfg: &DatasetConfig,
+    t0: f64,
+    x0: f64,
+    mut log: Option<&mut TrialLog>,
+) -> TrialResult {
     let g = ep.fsm.gait;
-    let mut climbed = edge.is_none();
-    let mut best = f64::INFINITY;
+    let mut judge = Judge::new(edge, cfg, t0);
     let mut result = None;
     while ep.time < t0 + cfg.horizon_s - 1e-9 {
         match ep.step() {
             StepEvent::Fall(_) => {
                 result = Some(Reason::Fall);
+                if let Some(log) = log.as_deref_mut() {
+                    log.end = LogEnd::Fall(ep.time, ep.hip().0);
+                }
                 break;
             }
             StepEvent::Touchdown(side) => {
                 let td = touchdown(ep, side);
-                let hip_x = td.body.hip().0 .0;
-                let heel_x = td.body.heel(Side::Right).0;
-                if let Some(e) = edge {
-                    if hip_x > e + cfg.climb_margin_m && heel_x > e {
-                        climbed = true;
+                let (hip_x, heel_x) = (td.body.hip().0 .0, td.body.heel(Side::Right).0);
+                let distance = || reference.distance(g, &descriptor(&td.body, td.ground_y));
+                let success = match log.as_deref_mut() {
+                    Some(log) => {
+                        let distance = distance();
+                        log.touchdowns.push(LoggedTouchdown { time_s: ep.time, hip_x, heel_x, distance });
+                        judge.touchdown(ep.time, hip_x, heel_x, || distance)
                     }
-                }
-                if climbed && ep.time > t0 + 0.05 {
-                    let d = reference.distance(g, &descriptor(&td.body, td.ground_y));
-                    best = best.min(d);
-                    if d <= cfg.stable_threshold {
-                        result = Some(Reason::Success);
-                        break;
+                    None => judge.touchdown(ep.time, hip_x, heel_x, distance),
+                };
+                if success {
+                    result = Some(Reason::Success);
+                    if let Some(log) = log.as_deref_mut() {
+                        log.end = LogEnd::Success;
                     }
+                    break;
                 }
             }
             StepEvent::None => {}
@@ -462,8 +592,8 @@ fn trial_from(
         reason: result.unwrap_or(Reason::Timeout),
         time_s: ep.time - t0,
         distance_m: ep.hip().0 - x0,
-        climbed: climbed && edge.is_some(),
-        stable_distance: best,
+        climbed: judge.climbed && edge.is_some(),
+        stable_distance: judge.best,
     }
 }
 

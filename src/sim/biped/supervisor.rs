@@ -19,7 +19,10 @@
 //!   that succeeds, stopping there; when none succeeds, the one that stays up
 //!   longest. It knows nothing about the stairs after the next one, so a
 //!   choice that succeeds on this stair may leave the biped badly placed for
-//!   the following one.
+//!   the following one. The look-ahead of the controller already running
+//!   is read off the log of the look-ahead that chose it, where that log
+//!   reaches far enough ([`TrialLog::replay`]): the same answer, bit for
+//!   bit, without simulating the same run again.
 //!
 //! Left touchdowns are mirrored to right ones before asking a classifier
 //! (seed §4: the gaits are symmetric). When no stair lies ahead, a far, low
@@ -31,7 +34,8 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
 use super::dataset::{
-    extended_state, trial, DatasetConfig, Reason, Reference, Stance, Touchdown, TrialResult, FEATURE_NAMES,
+    extended_state, trial, trial_logged, DatasetConfig, Reason, Reference, Stance, Touchdown, TrialLog, TrialResult,
+    FEATURE_NAMES,
 };
 use super::episode::{Episode, StepEvent};
 use super::gait::{Fsm, GaitSet};
@@ -223,11 +227,29 @@ pub fn course_state(td: &Touchdown, terrain: &Terrain, dc: &DatasetConfig, cc: &
 }
 
 /// The dataset's trial from a clone of `ep` switched to controller `g`
-/// (the oracle's look-ahead and a course state's label).
-fn trial_from(ep: &Episode, g: usize, edge: Option<f64>, reference: &Reference, dc: &DatasetConfig) -> TrialResult {
+/// (the oracle's look-ahead and a course state's label), keeping its log in `log`.
+fn logged_trial_from(
+    ep: &Episode,
+    g: usize,
+    edge: Option<f64>,
+    reference: &Reference,
+    dc: &DatasetConfig,
+    log: &mut Option<TrialLog>,
+) -> TrialResult {
     let mut ahead = ep.clone();
     ahead.switch_gait(g);
-    trial(&mut ahead, edge, reference, dc)
+    let (r, l) = trial_logged(&mut ahead, edge, reference, dc);
+    *log = Some(l);
+    r
+}
+
+/// The trial of the running controller from here on stair `edge`, read off
+/// `memo` (the log of a trial of this run since it last changed controller)
+/// where that log covers it.
+fn replay_running(ep: &Episode, edge: Option<f64>, memo: &Option<TrialLog>, dc: &DatasetConfig) -> Option<TrialResult> {
+    memo.as_ref()
+        .filter(|log| log.gait == ep.fsm.gait && log.edge == edge)
+        .and_then(|log| log.replay(ep.time, ep.hip().0, dc))
 }
 
 fn decide(
@@ -237,6 +259,7 @@ fn decide(
     reference: &Reference,
     dc: &DatasetConfig,
     cc: &CourseConfig,
+    memo: &mut Option<TrialLog>,
 ) -> usize {
     match policy {
         Policy::Single(g) => *g,
@@ -244,24 +267,45 @@ fn decide(
             Some(x) => choose(&bound.iter().map(|b| b.p(&x)).collect::<Vec<f64>>(), cc.rule, cc.threshold),
             None => ep.fsm.gait,
         },
-        Policy::Oracle => {
-            let toe = td.body.toe(Side::Right).0;
-            let edge = ep.terrain.next_stair(toe).map(|i| ep.terrain.stairs[i].x);
-            let mut best = (0usize, f64::NEG_INFINITY);
-            for g in 0..ep.gaits.gaits.len() {
-                let r = trial_from(ep, g, edge, reference, dc);
-                if r.reason == Reason::Success {
-                    return g;
-                }
-                // Fallback: the controller that stays up longest.
-                let score = if r.reason == Reason::Timeout { f64::INFINITY } else { r.time_s };
-                if score > best.1 {
-                    best = (g, score);
-                }
-            }
-            best.0
+        Policy::Oracle => oracle_choice(ep, td, reference, dc, memo),
+    }
+}
+
+/// The oracle's choice (module docs). `memo` is the log of the look-ahead
+/// of the controller now running, from the touchdown that chose it (the run
+/// since then is that look-ahead's run); it is replaced whenever the choice
+/// rests on a newly simulated look-ahead.
+fn oracle_choice(
+    ep: &Episode,
+    td: &Touchdown,
+    reference: &Reference,
+    dc: &DatasetConfig,
+    memo: &mut Option<TrialLog>,
+) -> usize {
+    let toe = td.body.toe(Side::Right).0;
+    let edge = ep.terrain.next_stair(toe).map(|i| ep.terrain.stairs[i].x);
+    let replayed = replay_running(ep, edge, memo, dc);
+    let mut best = (0usize, f64::NEG_INFINITY);
+    let mut logs: Vec<Option<TrialLog>> = vec![None; ep.gaits.gaits.len()];
+    for g in 0..ep.gaits.gaits.len() {
+        let TrialResult { reason, time_s, .. } = match replayed {
+            Some(r) if g == ep.fsm.gait => r,
+            _ => logged_trial_from(ep, g, edge, reference, dc, &mut logs[g]),
+        };
+        if reason == Reason::Success {
+            best = (g, f64::INFINITY);
+            break;
+        }
+        // Fallback: the controller that stays up longest.
+        let score = if reason == Reason::Timeout { f64::INFINITY } else { time_s };
+        if score > best.1 {
+            best = (g, score);
         }
     }
+    if let Some(log) = logs[best.0].take() {
+        *memo = Some(log);
+    }
+    best.0
 }
 
 /// Runs one course from `start` (a right-touchdown stance with its toe at
@@ -275,7 +319,22 @@ pub fn run_course(
     start: &Stance,
     policy: &Policy,
 ) -> CourseResult {
-    run_course_observed(gaits, reference, dc, cc, terrain, start, policy, &mut |_, _, _| {})
+    run_course_observed(gaits, reference, dc, cc, terrain, start, policy, true, &mut |_, _, _| {})
+}
+
+/// [`run_course`] with the oracle simulating every look-ahead afresh (no
+/// [`TrialLog::replay`]): the reference the replay is tested and timed against.
+#[doc(hidden)]
+pub fn run_course_without_replay(
+    gaits: &Arc<GaitSet>,
+    reference: &Reference,
+    dc: &DatasetConfig,
+    cc: &CourseConfig,
+    terrain: &Terrain,
+    start: &Stance,
+    policy: &Policy,
+) -> CourseResult {
+    run_course_observed(gaits, reference, dc, cc, terrain, start, policy, false, &mut |_, _, _| {})
 }
 
 /// A touchdown of a course at which a supervisor queries its classifiers
@@ -331,13 +390,26 @@ pub fn course_queries(
 ) -> (CourseResult, Vec<QueryState>) {
     let mut out = Vec::new();
     let mut n = 0usize;
-    let res = run_course_observed(gaits, reference, dc, cc, terrain, start, policy, &mut |ep, td, chosen| {
+    // The log of the running controller's label trial (see `oracle_choice`).
+    let mut memo: Option<TrialLog> = None;
+    let res = run_course_observed(gaits, reference, dc, cc, terrain, start, policy, true, &mut |ep, td, chosen| {
         let k = n;
         n += 1;
-        let Some(x) = course_state(td, &ep.terrain, dc, cc) else { return };
+        let Some(x) = course_state(td, &ep.terrain, dc, cc) else {
+            memo = memo.take().filter(|m| m.gait == chosen);
+            return;
+        };
         let edge = queried_stair(td, &ep.terrain, dc).map(|s| s.x);
         let ng = ep.gaits.gaits.len();
-        let outcomes = (0..ng).map(|g| trial_from(ep, g, edge, reference, dc)).collect();
+        let replayed = replay_running(ep, edge, &memo, dc);
+        let mut logs: Vec<Option<TrialLog>> = vec![None; ng];
+        let outcomes = (0..ng)
+            .map(|g| match replayed {
+                Some(r) if g == ep.fsm.gait => r,
+                _ => logged_trial_from(ep, g, edge, reference, dc, &mut logs[g]),
+            })
+            .collect();
+        memo = logs[chosen].take().or_else(|| memo.take().filter(|m| m.gait == chosen));
         let perturbed = match edge {
             Some(e) => perturbations
                 .iter()
@@ -358,7 +430,7 @@ pub fn course_queries(
     (res, out)
 }
 
-/// [`trial_from`] after `pert`; the stair to climb is the one at `edge`.
+/// [`logged_trial_from`] after `pert`, without the log; the stair to climb is the one at `edge`.
 fn perturbed_trial_from(
     ep: &Episode,
     g: usize,
@@ -392,7 +464,8 @@ fn queried_stair<'a>(td: &Touchdown, terrain: &'a Terrain, dc: &DatasetConfig) -
 
 /// [`run_course`], calling `observe(episode, touchdown, choice)` at every
 /// touchdown before the chosen controller takes over (the episode as it is
-/// at that touchdown, still under the previous controller).
+/// at that touchdown, still under the previous controller). `oracle_replay`
+/// lets the oracle replay the running controller's look-ahead.
 #[allow(clippy::too_many_arguments)]
 fn run_course_observed(
     gaits: &Arc<GaitSet>,
@@ -402,65 +475,170 @@ fn run_course_observed(
     terrain: &Terrain,
     start: &Stance,
     policy: &Policy,
+    oracle_replay: bool,
     observe: &mut dyn FnMut(&Episode, &Touchdown, usize),
 ) -> CourseResult {
-    let mut ep =
-        Episode::new(gaits.clone(), terrain.clone(), &start.body, Fsm { gait: start.gait, state: 0 }).with_dt(dc.dt_s);
-    let td0 = Touchdown { time_s: 0.0, side: Side::Right, body: start.body, ground_y: 0.0 };
-    let g0 = decide(&ep, &td0, policy, reference, dc, cc);
-    observe(&ep, &td0, g0);
-    ep.switch_gait(g0);
-    let mut choices = vec![0usize; gaits.gaits.len()];
-    choices[g0] += 1;
-    let mut switches = 0;
+    let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start, oracle_replay };
+    let mut res = run_shared(&ctx, &[policy], &mut |_, ep, td, g| observe(ep, td, g));
+    res.pop().expect("one policy, one result")
+}
+
+/// Runs one course under each of `policies`, as [`run_course`] does one by
+/// one, but simulating each stretch of the course once for all the policies
+/// that have made the same choices so far: a run is cloned only where their
+/// choices part (bit for bit the separate runs, since a clone steps exactly
+/// as its original). Supervisors with near-identical classifiers, or a
+/// supervisor and the single controller it keeps choosing, share most of a
+/// course.
+pub fn run_course_shared(
+    gaits: &Arc<GaitSet>,
+    reference: &Reference,
+    dc: &DatasetConfig,
+    cc: &CourseConfig,
+    terrain: &Terrain,
+    start: &Stance,
+    policies: &[&Policy],
+) -> Vec<CourseResult> {
+    let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start, oracle_replay: true };
+    run_shared(&ctx, policies, &mut |_, _, _, _| {})
+}
+
+/// What every run of one course shares.
+struct CourseCtx<'a> {
+    gaits: &'a Arc<GaitSet>,
+    reference: &'a Reference,
+    dc: &'a DatasetConfig,
+    cc: &'a CourseConfig,
+    terrain: &'a Terrain,
+    start: &'a Stance,
+    oracle_replay: bool,
+}
+
+/// A stretch of a course run by the policies (`members`) that have chosen
+/// alike so far, with its running totals.
+#[derive(Clone)]
+struct Branch {
+    ep: Episode,
+    /// Policy index and, for the oracle, its look-ahead log (see [`oracle_choice`]).
+    members: Vec<(usize, Option<TrialLog>)>,
+    choices: Vec<usize>,
+    switches: usize,
+    stairs_completed: usize,
+}
+
+/// The course loop of [`run_course_shared`]; `observe(policy, episode,
+/// touchdown, choice)` at every decision of every policy.
+fn run_shared(
+    ctx: &CourseCtx,
+    policies: &[&Policy],
+    observe: &mut dyn FnMut(usize, &Episode, &Touchdown, usize),
+) -> Vec<CourseResult> {
+    let (gaits, terrain, cc) = (ctx.gaits, ctx.terrain, ctx.cc);
+    let ep = Episode::new(gaits.clone(), terrain.clone(), &ctx.start.body, Fsm { gait: ctx.start.gait, state: 0 })
+        .with_dt(ctx.dc.dt_s);
     let x0 = ep.hip().0;
+    let root = Branch {
+        ep,
+        members: (0..policies.len()).map(|p| (p, None)).collect(),
+        choices: vec![0; gaits.gaits.len()],
+        switches: 0,
+        stairs_completed: 0,
+    };
+    let td0 = Touchdown { time_s: 0.0, side: Side::Right, body: ctx.start.body, ground_y: 0.0 };
+    let mut pending = split(ctx, policies, root, &td0, true, observe);
     let finish = terrain.stairs.last().map_or(0.0, |s| s.x) + cc.finish_margin_m;
-    let mut fell = false;
-    let mut completed = false;
-    let mut stairs_completed = 0;
-    while ep.time < cc.horizon_s - 1e-9 {
-        match ep.step() {
-            StepEvent::Fall(_) => {
-                fell = true;
-                break;
-            }
-            StepEvent::Touchdown(side) => {
-                let hip_x = ep.hip().0;
-                while stairs_completed < terrain.stairs.len()
-                    && hip_x > terrain.stairs[stairs_completed].x + cc.finish_margin_m
-                {
-                    stairs_completed += 1;
-                }
-                if hip_x > finish {
-                    completed = true;
+    let mut results: Vec<Option<CourseResult>> = vec![None; policies.len()];
+    while let Some(mut b) = pending.pop() {
+        let (mut fell, mut completed) = (false, false);
+        while b.ep.time < cc.horizon_s - 1e-9 {
+            match b.ep.step() {
+                StepEvent::Fall(_) => {
+                    fell = true;
                     break;
                 }
-                let b = ep.body();
-                let body = if side == Side::Right { b } else { b.swapped() };
-                let ground_y = ep.terrain.height_at(body.ankle(Side::Right).0);
-                let td = Touchdown { time_s: ep.time, side, body, ground_y };
-                let g = decide(&ep, &td, policy, reference, dc, cc);
-                observe(&ep, &td, g);
-                if g != ep.fsm.gait {
-                    switches += 1;
-                    ep.switch_gait(g);
+                StepEvent::Touchdown(side) => {
+                    let hip_x = b.ep.hip().0;
+                    while b.stairs_completed < terrain.stairs.len()
+                        && hip_x > terrain.stairs[b.stairs_completed].x + cc.finish_margin_m
+                    {
+                        b.stairs_completed += 1;
+                    }
+                    if hip_x > finish {
+                        completed = true;
+                        break;
+                    }
+                    let body = if side == Side::Right { b.ep.body() } else { b.ep.body().swapped() };
+                    let ground_y = b.ep.terrain.height_at(body.ankle(Side::Right).0);
+                    let td = Touchdown { time_s: b.ep.time, side, body, ground_y };
+                    let mut parts = split(ctx, policies, b, &td, false, observe);
+                    b = parts.pop().expect("a branch has members");
+                    pending.extend(parts);
                 }
-                choices[g] += 1;
+                StepEvent::None => {}
             }
-            StepEvent::None => {}
+        }
+        let hip_x = b.ep.hip().0;
+        let result = CourseResult {
+            stairs_climbed: terrain.stairs.iter().filter(|s| hip_x > s.x + ctx.dc.climb_margin_m).count(),
+            stairs_completed: b.stairs_completed,
+            completed,
+            fell,
+            time_s: b.ep.time,
+            distance_m: hip_x - x0,
+            switches: b.switches,
+            choices: b.choices.clone(),
+        };
+        for (p, _) in &b.members {
+            results[*p] = Some(result.clone());
         }
     }
-    let hip_x = ep.hip().0;
-    CourseResult {
-        stairs_climbed: terrain.stairs.iter().filter(|s| hip_x > s.x + dc.climb_margin_m).count(),
-        stairs_completed,
-        completed,
-        fell,
-        time_s: ep.time,
-        distance_m: hip_x - x0,
-        switches,
-        choices,
+    results.into_iter().map(|r| r.expect("every policy finishes its course")).collect()
+}
+
+/// Every member of `b` decides at touchdown `td`; the members that chose
+/// alike go on together, each group under its choice (the last group in `b`
+/// itself, the others in clones). At the start stance (`first`) a choice is
+/// not counted as a switch.
+fn split(
+    ctx: &CourseCtx,
+    policies: &[&Policy],
+    mut b: Branch,
+    td: &Touchdown,
+    first: bool,
+    observe: &mut dyn FnMut(usize, &Episode, &Touchdown, usize),
+) -> Vec<Branch> {
+    let mut groups: Vec<(usize, Vec<(usize, Option<TrialLog>)>)> = Vec::new();
+    for (p, mut memo) in std::mem::take(&mut b.members) {
+        if !ctx.oracle_replay {
+            memo = None;
+        }
+        let g = decide(&b.ep, td, policies[p], ctx.reference, ctx.dc, ctx.cc, &mut memo);
+        observe(p, &b.ep, td, g);
+        match groups.iter_mut().find(|(h, _)| *h == g) {
+            Some((_, members)) => members.push((p, memo)),
+            None => groups.push((g, vec![(p, memo)])),
+        }
     }
+    let adopt = |part: &mut Branch, g: usize| {
+        if !first && g != part.ep.fsm.gait {
+            part.switches += 1;
+        }
+        part.ep.switch_gait(g);
+        part.choices[g] += 1;
+    };
+    let n = groups.len();
+    let mut groups = groups.into_iter();
+    let mut out = Vec::with_capacity(n);
+    for (g, members) in groups.by_ref().take(n - 1) {
+        let mut part = Branch { members, ..b.clone() };
+        adopt(&mut part, g);
+        out.push(part);
+    }
+    let (g, members) = groups.next().expect("a branch has members");
+    b.members = members;
+    adopt(&mut b, g);
+    out.push(b);
+    out
 }
 
 #[cfg(test)]
