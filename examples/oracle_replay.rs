@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use gaitlab::sim::biped::dataset::{DatasetConfig, Reference};
-use gaitlab::sim::biped::supervisor::{random_course, run_course, run_course_without_replay, CourseConfig, Policy};
+use gaitlab::sim::biped::supervisor::{random_course, run_course, CourseConfig, Policy};
 use gaitlab::sim::biped::GaitSet;
 use gaitlab::stages::supervisor_eval::start_stance;
 
@@ -30,7 +30,7 @@ fn main() {
         let with = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Oracle);
         t_with += t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let without = run_course_without_replay(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Oracle);
+        let without = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::OracleWithoutReplay);
         t_without += t.elapsed().as_secs_f64();
         let t = Instant::now();
         let single = run_course(&gaits, &reference, &dc, &cc, &course, &start, &tall);

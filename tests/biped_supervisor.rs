@@ -278,7 +278,7 @@ fn a_trial_log_replays_the_later_trials_of_its_run_bit_for_bit() {
 /// course exactly as the oracle that simulates each look-ahead afresh.
 #[test]
 fn the_oracle_with_replayed_look_aheads_equals_the_oracle_without() {
-    use gaitlab::sim::biped::supervisor::{random_course, run_course_without_replay};
+    use gaitlab::sim::biped::supervisor::random_course;
     let gaits = Arc::new(GaitSet::builtin());
     let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { stairs: 2, horizon_s: 10.0, ..CourseConfig::default() };
@@ -287,7 +287,7 @@ fn the_oracle_with_replayed_look_aheads_equals_the_oracle_without() {
     for c in 0..3 {
         let course = random_course(&cc, 7 + c);
         let with = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Oracle);
-        let without = run_course_without_replay(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Oracle);
+        let without = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::OracleWithoutReplay);
         assert_eq!(with, without, "course {c}");
     }
 }

@@ -34,6 +34,14 @@
 //! `…_only_<b>` with `paired_<a>_<b>_mcnemar_p` (exact McNemar test on
 //! completion), and `paired_<a>_<b>_more_stairs_<a>`, `…_<b>` with
 //! `paired_<a>_<b>_sign_p` (exact sign test on stairs climbed).
+//!
+//! Cost: every course is run once for all policies together
+//! ([`run_course_shared`]), simulating a stretch of course once for the
+//! policies whose choices have agreed so far (the EP and Laplace
+//! supervisors, or a supervisor and the controller it keeps choosing), and
+//! the oracle reads the look-ahead of the controller it is running off the
+//! log of the look-ahead that chose it; both are exact (tests in
+//! `tests/biped_supervisor.rs`).
 
 use std::path::Path;
 use std::sync::Arc;

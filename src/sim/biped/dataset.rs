@@ -413,21 +413,7 @@ pub struct TrialResult {
 /// ask only for a stable gait (at any touchdown after the first).
 pub fn trial(ep: &mut Episode, edge: Option<f64>, reference: &Reference, cfg: &DatasetConfig) -> TrialResult {
     let (t0, x0) = (ep.time, ep.hip().0);
-    trial_from(ep, edge, reference, cfg, t0, x0)
-}
-
-/// [`trial`] of a run that started at time `t0` with its hip at `x0`, `ep`
-/// being a state of it in which `climbed` is still false (the hip not past
-/// the edge).
-fn trial_from(
-    ep: &mut Episode,
-    edge: Option<f64>,
-    reference: &Reference,
-    cfg: &DatasetConfig,
-    t0: f64,
-    x0: f64,
-) -> TrialResult {
-    run_judged(ep, edge, reference, cfg, t0, x0, None)
+    trial_from(ep, edge, reference, cfg, t0, x0, None)
 }
 
 /// The success rule of a trial (module docs), fed one touchdown at a time:
@@ -538,13 +524,15 @@ pub fn trial_logged(
 ) -> (TrialResult, TrialLog) {
     let (t0, x0) = (ep.time, ep.hip().0);
     let mut log = TrialLog { gait: ep.fsm.gait, edge, touchdowns: Vec::new(), end: LogEnd::Horizon };
-    let r = run_judged(ep, edge, reference, cfg, t0, x0, Some(&mut log));
+    let r = trial_from(ep, edge, reference, cfg, t0, x0, Some(&mut log));
     (r, log)
 }
 
-/// The trial loop: steps `ep` under its gait until success, fall or the
-/// horizon, judging every touchdown, and fills `log` if given.
-fn run_judged(
+/// [`trial`] of a run that started at time `t0` with its hip at `x0`, `ep`
+/// being a state of it in which `climbed` is still false (the hip not past
+/// the edge): steps `ep` under its gait until success, fall or the horizon,
+/// judging every touchdown, and fills `log` if given.
+fn trial_from(
     ep: &mut Episode,
     edge: Option<f64>,
     reference: &Reference,
@@ -679,7 +667,7 @@ pub fn stair_trials(
             if h != h0 {
                 e.move_terrain(Terrain::single(edge, h));
             }
-            let r = trial_from(&mut e, Some(edge), reference, cfg, t0, x0);
+            let r = trial_from(&mut e, Some(edge), reference, cfg, t0, x0, None);
             stepped += e.time - ep.time;
             r
         })

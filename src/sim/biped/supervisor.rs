@@ -132,6 +132,9 @@ pub enum Policy {
     /// One bound classifier per gait, in gait (priority) order.
     Classifiers(Vec<Bound>),
     Oracle,
+    /// The oracle simulating every look-ahead afresh (no [`TrialLog::replay`]):
+    /// the same choices, slower; the reference the replay is tested and timed against.
+    OracleWithoutReplay,
 }
 
 /// Course and run settings.
@@ -268,6 +271,7 @@ fn decide(
             None => ep.fsm.gait,
         },
         Policy::Oracle => oracle_choice(ep, td, reference, dc, memo),
+        Policy::OracleWithoutReplay => oracle_choice(ep, td, reference, dc, &mut None),
     }
 }
 
@@ -319,22 +323,7 @@ pub fn run_course(
     start: &Stance,
     policy: &Policy,
 ) -> CourseResult {
-    run_course_observed(gaits, reference, dc, cc, terrain, start, policy, true, &mut |_, _, _| {})
-}
-
-/// [`run_course`] with the oracle simulating every look-ahead afresh (no
-/// [`TrialLog::replay`]): the reference the replay is tested and timed against.
-#[doc(hidden)]
-pub fn run_course_without_replay(
-    gaits: &Arc<GaitSet>,
-    reference: &Reference,
-    dc: &DatasetConfig,
-    cc: &CourseConfig,
-    terrain: &Terrain,
-    start: &Stance,
-    policy: &Policy,
-) -> CourseResult {
-    run_course_observed(gaits, reference, dc, cc, terrain, start, policy, false, &mut |_, _, _| {})
+    run_course_observed(gaits, reference, dc, cc, terrain, start, policy, &mut |_, _, _| {})
 }
 
 /// A touchdown of a course at which a supervisor queries its classifiers
@@ -392,7 +381,7 @@ pub fn course_queries(
     let mut n = 0usize;
     // The log of the running controller's label trial (see `oracle_choice`).
     let mut memo: Option<TrialLog> = None;
-    let res = run_course_observed(gaits, reference, dc, cc, terrain, start, policy, true, &mut |ep, td, chosen| {
+    let res = run_course_observed(gaits, reference, dc, cc, terrain, start, policy, &mut |ep, td, chosen| {
         let k = n;
         n += 1;
         let Some(x) = course_state(td, &ep.terrain, dc, cc) else {
@@ -464,8 +453,7 @@ fn queried_stair<'a>(td: &Touchdown, terrain: &'a Terrain, dc: &DatasetConfig) -
 
 /// [`run_course`], calling `observe(episode, touchdown, choice)` at every
 /// touchdown before the chosen controller takes over (the episode as it is
-/// at that touchdown, still under the previous controller). `oracle_replay`
-/// lets the oracle replay the running controller's look-ahead.
+/// at that touchdown, still under the previous controller).
 #[allow(clippy::too_many_arguments)]
 fn run_course_observed(
     gaits: &Arc<GaitSet>,
@@ -475,10 +463,9 @@ fn run_course_observed(
     terrain: &Terrain,
     start: &Stance,
     policy: &Policy,
-    oracle_replay: bool,
     observe: &mut dyn FnMut(&Episode, &Touchdown, usize),
 ) -> CourseResult {
-    let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start, oracle_replay };
+    let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start };
     let mut res = run_shared(&ctx, &[policy], &mut |_, ep, td, g| observe(ep, td, g));
     res.pop().expect("one policy, one result")
 }
@@ -499,7 +486,7 @@ pub fn run_course_shared(
     start: &Stance,
     policies: &[&Policy],
 ) -> Vec<CourseResult> {
-    let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start, oracle_replay: true };
+    let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start };
     run_shared(&ctx, policies, &mut |_, _, _, _| {})
 }
 
@@ -511,7 +498,6 @@ struct CourseCtx<'a> {
     cc: &'a CourseConfig,
     terrain: &'a Terrain,
     start: &'a Stance,
-    oracle_replay: bool,
 }
 
 /// A stretch of a course run by the policies (`members`) that have chosen
@@ -609,9 +595,6 @@ fn split(
 ) -> Vec<Branch> {
     let mut groups: Vec<(usize, Vec<(usize, Option<TrialLog>)>)> = Vec::new();
     for (p, mut memo) in std::mem::take(&mut b.members) {
-        if !ctx.oracle_replay {
-            memo = None;
-        }
         let g = decide(&b.ep, td, policies[p], ctx.reference, ctx.dc, ctx.cc, &mut memo);
         observe(p, &b.ep, td, g);
         match groups.iter_mut().find(|(h, _)| *h == g) {
