@@ -358,6 +358,10 @@ pub fn laplace_predict_latent_batch(
     sqrt_w: &[f64],
     l: &Mat<f64>,
 ) -> Vec<(f64, f64)> {
+    if let [k] = ks {
+        // One point (the supervisor's queries): no transposed copies.
+        return vec![laplace_predict_latent(k, kss, beta, sqrt_w, l)];
+    }
     let (n, m) = (l.nrows(), ks.len());
     let mut rows = vec![0.0; n * m];
     for (k, kv) in ks.iter().enumerate() {

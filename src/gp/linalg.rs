@@ -166,6 +166,10 @@ pub fn solve_lower(l: &Mat<f64>, b: &mut [f64]) {
 pub fn solve_lower_rows(l: &Mat<f64>, b: &mut [f64], m: usize) {
     let n = l.nrows();
     assert_eq!(b.len(), n * m, "solve_lower_rows: {} values for {n} rows of {m}", b.len());
+    if m == 1 {
+        // One right-hand side: the same operations as a vectorised column sweep.
+        return solve_lower(l, b);
+    }
     for j in 0..n {
         let col = l.col_as_slice(j);
         let (head, tail) = b.split_at_mut((j + 1) * m);
@@ -473,24 +477,25 @@ pub(crate) mod tests {
         let a = random_spd(37, 5);
         let mut l = a.clone();
         chol_in_place(&mut l, "test").unwrap();
-        let m = 5;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-        let rhs: Vec<Vec<f64>> = (0..m).map(|_| (0..37).map(|_| rng.random::<f64>() - 0.5).collect()).collect();
-        let mut rows = vec![0.0; 37 * m];
-        for (k, r) in rhs.iter().enumerate() {
-            for i in 0..37 {
-                rows[i * m + k] = r[i];
+        for m in [1, 5] {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+            let rhs: Vec<Vec<f64>> = (0..m).map(|_| (0..37).map(|_| rng.random::<f64>() - 0.5).collect()).collect();
+            let mut rows = vec![0.0; 37 * m];
+            for (k, r) in rhs.iter().enumerate() {
+                for i in 0..37 {
+                    rows[i * m + k] = r[i];
+                }
             }
-        }
-        solve_lower_rows(&l, &mut rows, m);
-        for (k, r) in rhs.iter().enumerate() {
-            let mut x = r.clone();
-            solve_lower(&l, &mut x);
-            let batched: Vec<f64> = (0..37).map(|i| rows[i * m + k]).collect();
-            assert_eq!(batched, x, "right-hand side {k}");
-            // And it is a solution: L x = b.
-            let lx = &l * faer::Mat::from_fn(37, 1, |i, _| x[i]);
-            assert!((0..37).all(|i| (lx[(i, 0)] - r[i]).abs() < 1e-9));
+            solve_lower_rows(&l, &mut rows, m);
+            for (k, r) in rhs.iter().enumerate() {
+                let mut x = r.clone();
+                solve_lower(&l, &mut x);
+                let batched: Vec<f64> = (0..37).map(|i| rows[i * m + k]).collect();
+                assert_eq!(batched, x, "right-hand side {k}");
+                // And it is a solution: L x = b.
+                let lx = &l * faer::Mat::from_fn(37, 1, |i, _| x[i]);
+                assert!((0..37).all(|i| (lx[(i, 0)] - r[i]).abs() < 1e-9));
+            }
         }
     }
 
