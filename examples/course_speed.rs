@@ -6,7 +6,8 @@
 //! identical. Classifiers from a paper run's `gpc` models (`MODELS`, default
 //! `datasets`).
 //!
-//! `COURSES=8 RAYON_NUM_THREADS=1 cargo run --release --example course_speed`
+//! `COURSES=6 RAYON_NUM_THREADS=1 cargo run --release --example course_speed`
+//! (2026-12-20: 14.23 s separately, 9.43 s shared, the oracle 9.29 s of the 14.23)
 
 use std::sync::Arc;
 use std::time::Instant;

@@ -26,15 +26,15 @@ use super::kernel::{sq_distances, Inputs, Kernel};
 use super::laplace::{
     laplace_gradient_and_sensitivity_in, laplace_mode_in, laplace_predict_latent_batch, NewtonOptions,
 };
-
-/// Test points per batched solve in [`GpcModel::predict_latent`]: their
-/// right-hand sides (n × 32 values, 0.5 MB at n = 2000) stay in a core's cache.
-const PREDICT_BLOCK: usize = 32;
 use super::likelihood::Likelihood;
 use super::linalg::{b_matrix, chol_in_place, Scratch};
 use super::optimise::{minimize, OptOptions, StopReason};
 use super::regression::FitReport;
 use super::{restart_starts, GpError, HyperBounds, Standardizer};
+
+/// Test points per batched solve in [`GpcModel::predict_latent`]: their
+/// right-hand sides (n × 32 values, 0.5 MB at n = 2000) stay in a core's cache.
+const PREDICT_BLOCK: usize = 32;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -166,8 +166,9 @@ pub fn solve_lower(l: &Mat<f64>, b: &mut [f64]) {
 pub fn solve_lower_rows(l: &Mat<f64>, b: &mut [f64], m: usize) {
     let n = l.nrows();
     assert_eq!(b.len(), n * m, "solve_lower_rows: {} values for {n} rows of {m}", b.len());
-    if m == 1 {
-        // One right-hand side: the same operations as a vectorised column sweep.
+    if m <= 1 {
+        // One right-hand side (or none): the same operations in `solve_lower`'s
+        // plain loop, which the row-wise loop below would run one value at a time.
         return solve_lower(l, b);
     }
     for j in 0..n {

@@ -40,7 +40,7 @@
 //! policies whose choices have agreed so far (the EP and Laplace
 //! supervisors, or a supervisor and the controller it keeps choosing), and
 //! the oracle reads the look-ahead of the controller it is running off the
-//! log of the look-ahead that chose it; both are exact (tests in
+//! log of its last simulated look-ahead; both are exact (tests in
 //! `tests/biped_supervisor.rs`).
 
 use std::path::Path;

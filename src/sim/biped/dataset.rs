@@ -465,15 +465,16 @@ struct LoggedTouchdown {
 enum LogEnd {
     /// At its last touchdown.
     Success,
-    /// In the step that ended at this time, the hip at this x.
-    Fall(f64, f64),
+    /// In the step that ended at `time_s`, the hip then at `hip_x`.
+    Fall { time_s: f64, hip_x: f64 },
     /// Its horizon ran out: what comes after was not simulated.
     Horizon,
 }
 
-/// The touchdowns of one trial ([`trial_logged`]), enough to decide the
-/// trial of the same run started at any later touchdown without simulating
-/// it again ([`TrialLog::replay`]).
+/// The touchdowns of one trial ([`trial_logged`]): enough to decide the
+/// trial of the same run started at a later touchdown without simulating it
+/// again ([`TrialLog::replay`]), as far as the log reaches (its horizon, or
+/// its own success).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrialLog {
     /// The controller the run was under.
@@ -507,7 +508,7 @@ impl TrialLog {
             }
         }
         match self.end {
-            LogEnd::Fall(t, hip_x) => Some(result(&judge, Reason::Fall, t, hip_x)),
+            LogEnd::Fall { time_s, hip_x } => Some(result(&judge, Reason::Fall, time_s, hip_x)),
             // The log's own success needed touchdowns before `t0` (the climb
             // or the 0.05 s guard): the later trial goes on past it.
             LogEnd::Success | LogEnd::Horizon => None,
@@ -549,7 +550,7 @@ fn trial_from(
             StepEvent::Fall(_) => {
                 result = Some(Reason::Fall);
                 if let Some(log) = log.as_deref_mut() {
-                    log.end = LogEnd::Fall(ep.time, ep.hip().0);
+                    log.end = LogEnd::Fall { time_s: ep.time, hip_x: ep.hip().0 };
                 }
                 break;
             }

@@ -20,7 +20,8 @@
 //!   longest. It knows nothing about the stairs after the next one, so a
 //!   choice that succeeds on this stair may leave the biped badly placed for
 //!   the following one. The look-ahead of the controller already running
-//!   is read off the log of the look-ahead that chose it, where that log
+//!   is read off the log of its last simulated look-ahead (the one that
+//!   chose it, or a later one of the same controller), where that log
 //!   reaches far enough ([`TrialLog::replay`]): the same answer, bit for
 //!   bit, without simulating the same run again.
 //!
@@ -230,20 +231,17 @@ pub fn course_state(td: &Touchdown, terrain: &Terrain, dc: &DatasetConfig, cc: &
 }
 
 /// The dataset's trial from a clone of `ep` switched to controller `g`
-/// (the oracle's look-ahead and a course state's label), keeping its log in `log`.
+/// (the oracle's look-ahead and a course state's label), with its log.
 fn logged_trial_from(
     ep: &Episode,
     g: usize,
     edge: Option<f64>,
     reference: &Reference,
     dc: &DatasetConfig,
-    log: &mut Option<TrialLog>,
-) -> TrialResult {
+) -> (TrialResult, TrialLog) {
     let mut ahead = ep.clone();
     ahead.switch_gait(g);
-    let (r, l) = trial_logged(&mut ahead, edge, reference, dc);
-    *log = Some(l);
-    r
+    trial_logged(&mut ahead, edge, reference, dc)
 }
 
 /// The trial of the running controller from here on stair `edge`, read off
@@ -270,31 +268,41 @@ fn decide(
             Some(x) => choose(&bound.iter().map(|b| b.p(&x)).collect::<Vec<f64>>(), cc.rule, cc.threshold),
             None => ep.fsm.gait,
         },
-        Policy::Oracle => oracle_choice(ep, td, reference, dc, memo),
-        Policy::OracleWithoutReplay => oracle_choice(ep, td, reference, dc, &mut None),
+        Policy::Oracle => oracle_choice(ep, td, reference, dc, Some(memo)),
+        Policy::OracleWithoutReplay => oracle_choice(ep, td, reference, dc, None),
     }
 }
 
-/// The oracle's choice (module docs). `memo` is the log of the look-ahead
-/// of the controller now running, from the touchdown that chose it (the run
-/// since then is that look-ahead's run); it is replaced whenever the choice
-/// rests on a newly simulated look-ahead.
+/// The oracle's choice (module docs). `memo` is the log of the last
+/// simulated look-ahead of the controller now running (the run since that
+/// touchdown is that look-ahead's run); it is replaced whenever the choice
+/// rests on a newly simulated look-ahead. Without `memo`, every look-ahead
+/// is simulated (and no log kept).
 fn oracle_choice(
     ep: &Episode,
     td: &Touchdown,
     reference: &Reference,
     dc: &DatasetConfig,
-    memo: &mut Option<TrialLog>,
+    memo: Option<&mut Option<TrialLog>>,
 ) -> usize {
     let toe = td.body.toe(Side::Right).0;
     let edge = ep.terrain.next_stair(toe).map(|i| ep.terrain.stairs[i].x);
-    let replayed = replay_running(ep, edge, memo, dc);
+    let replayed = memo.as_deref().and_then(|m| replay_running(ep, edge, m, dc));
     let mut best = (0usize, f64::NEG_INFINITY);
     let mut logs: Vec<Option<TrialLog>> = vec![None; ep.gaits.gaits.len()];
     for g in 0..ep.gaits.gaits.len() {
         let TrialResult { reason, time_s, .. } = match replayed {
             Some(r) if g == ep.fsm.gait => r,
-            _ => logged_trial_from(ep, g, edge, reference, dc, &mut logs[g]),
+            _ if memo.is_none() => {
+                let mut ahead = ep.clone();
+                ahead.switch_gait(g);
+                trial(&mut ahead, edge, reference, dc)
+            }
+            _ => {
+                let (r, log) = logged_trial_from(ep, g, edge, reference, dc);
+                logs[g] = Some(log);
+                r
+            }
         };
         if reason == Reason::Success {
             best = (g, f64::INFINITY);
@@ -306,7 +314,7 @@ fn oracle_choice(
             best = (g, score);
         }
     }
-    if let Some(log) = logs[best.0].take() {
+    if let (Some(memo), Some(log)) = (memo, logs.get_mut(best.0).and_then(Option::take)) {
         *memo = Some(log);
     }
     best.0
@@ -395,7 +403,11 @@ pub fn course_queries(
         let outcomes = (0..ng)
             .map(|g| match replayed {
                 Some(r) if g == ep.fsm.gait => r,
-                _ => logged_trial_from(ep, g, edge, reference, dc, &mut logs[g]),
+                _ => {
+                    let (r, log) = logged_trial_from(ep, g, edge, reference, dc);
+                    logs[g] = Some(log);
+                    r
+                }
             })
             .collect();
         memo = logs[chosen].take().or_else(|| memo.take().filter(|m| m.gait == chosen));
@@ -519,6 +531,9 @@ fn run_shared(
     policies: &[&Policy],
     observe: &mut dyn FnMut(usize, &Episode, &Touchdown, usize),
 ) -> Vec<CourseResult> {
+    if policies.is_empty() {
+        return Vec::new();
+    }
     let (gaits, terrain, cc) = (ctx.gaits, ctx.terrain, ctx.cc);
     let ep = Episode::new(gaits.clone(), terrain.clone(), &ctx.start.body, Fsm { gait: ctx.start.gait, state: 0 })
         .with_dt(ctx.dc.dt_s);
@@ -610,6 +625,9 @@ fn split(
         part.choices[g] += 1;
     };
     let n = groups.len();
+    if n == 0 {
+        return Vec::new();
+    }
     let mut groups = groups.into_iter();
     let mut out = Vec::with_capacity(n);
     for (g, members) in groups.by_ref().take(n - 1) {
