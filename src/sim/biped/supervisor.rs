@@ -331,7 +331,8 @@ pub fn run_course(
     start: &Stance,
     policy: &Policy,
 ) -> CourseResult {
-    run_course_observed(gaits, reference, dc, cc, terrain, start, policy, &mut |_, _, _| {})
+    let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start };
+    run_shared(&ctx, &[policy], &mut |_, _, _, _| {}).remove(0)
 }
 
 /// A touchdown of a course at which a supervisor queries its classifiers
@@ -389,7 +390,8 @@ pub fn course_queries(
     let mut n = 0usize;
     // The log of the running controller's label trial (see `oracle_choice`).
     let mut memo: Option<TrialLog> = None;
-    let res = run_course_observed(gaits, reference, dc, cc, terrain, start, policy, &mut |ep, td, chosen| {
+    let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start };
+    let mut res = run_shared(&ctx, &[policy], &mut |_, ep, td, chosen| {
         let k = n;
         n += 1;
         let Some(x) = course_state(td, &ep.terrain, dc, cc) else {
@@ -428,7 +430,7 @@ pub fn course_queries(
             perturbed,
         });
     });
-    (res, out)
+    (res.remove(0), out)
 }
 
 /// [`logged_trial_from`] after `pert`, without the log; the stair to climb is the one at `edge`.
@@ -461,25 +463,6 @@ fn perturbed_trial_from(
 fn queried_stair<'a>(td: &Touchdown, terrain: &'a Terrain, dc: &DatasetConfig) -> Option<&'a Stair> {
     let hip = td.body.hip().0 .0;
     terrain.stairs.iter().find(|s| hip <= s.x + dc.climb_margin_m)
-}
-
-/// [`run_course`], calling `observe(episode, touchdown, choice)` at every
-/// touchdown before the chosen controller takes over (the episode as it is
-/// at that touchdown, still under the previous controller).
-#[allow(clippy::too_many_arguments)]
-fn run_course_observed(
-    gaits: &Arc<GaitSet>,
-    reference: &Reference,
-    dc: &DatasetConfig,
-    cc: &CourseConfig,
-    terrain: &Terrain,
-    start: &Stance,
-    policy: &Policy,
-    observe: &mut dyn FnMut(&Episode, &Touchdown, usize),
-) -> CourseResult {
-    let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start };
-    let mut res = run_shared(&ctx, &[policy], &mut |_, ep, td, g| observe(ep, td, g));
-    res.pop().expect("one policy, one result")
 }
 
 /// Runs one course under each of `policies`, as [`run_course`] does one by
@@ -525,7 +508,9 @@ struct Branch {
 }
 
 /// The course loop of [`run_course_shared`]; `observe(policy, episode,
-/// touchdown, choice)` at every decision of every policy.
+/// touchdown, choice)` at every decision of every policy, before the chosen
+/// controller takes over (the episode as it is at that touchdown, still
+/// under the previous controller).
 fn run_shared(
     ctx: &CourseCtx,
     policies: &[&Policy],
