@@ -205,7 +205,7 @@ fn course_states_are_labelled_per_controller_by_simulation() {
     // Null perturbations repeat each label exactly; with the stair moved 20 m further
     // away, past where any controller walks within the trial's horizon, none climbs it.
     let perts = [Perturbation::Push(0.0), Perturbation::StairShift(0.0), Perturbation::StairShift(20.0)];
-    let (_, rows) = course_queries(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Single(0), &perts);
+    let (_, rows) = course_queries(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Single(0), &perts, true);
     assert!(rows.len() >= 2, "{} queried touchdowns", rows.len());
     assert_eq!(rows[0].touchdown, 0, "the start stance is queried");
     let ok = |r: &QueryState, g: usize| r.outcomes[g].reason == Reason::Success;
@@ -228,7 +228,8 @@ fn course_states_are_labelled_per_controller_by_simulation() {
     let rev = Arc::new(rev);
     let reference_r = Reference::build(&rev, &dc);
     let start_r = gaitlab::sim::biped::dataset::Stance { gait: n - 1, ..start.clone() };
-    let (_, rows_r) = course_queries(&rev, &reference_r, &dc, &cc, &course, &start_r, &Policy::Single(n - 1), &[]);
+    let (_, rows_r) =
+        course_queries(&rev, &reference_r, &dc, &cc, &course, &start_r, &Policy::Single(n - 1), &[], true);
     assert_eq!(rows.len(), rows_r.len());
     for (a, b) in rows.iter().zip(&rows_r) {
         assert_eq!(a.x, b.x);
@@ -320,5 +321,30 @@ fn shared_course_runs_equal_separate_runs() {
             assert_eq!(shared[p], alone, "course {c}, policy {p}");
         }
         assert_eq!(shared[0], shared[4]);
+    }
+}
+
+/// Course-state labels with the running controller's trial replayed equal
+/// the labels simulated afresh, in every field, for a supervisor that
+/// switches between controllers on a two-stair course (the replayed trials
+/// are the running controller's, between the queried touchdowns where it
+/// keeps its controller).
+#[test]
+fn replayed_course_state_labels_equal_fresh_ones() {
+    use gaitlab::sim::biped::supervisor::course_queries;
+    let gaits = Arc::new(seed_three());
+    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
+    let cc = CourseConfig { horizon_s: 10.0, ..CourseConfig::default() };
+    let course = Terrain::with_stairs(vec![Stair { x: 2.0, h: 0.04 }, Stair { x: 4.5, h: 0.15 }]);
+    let reference = Reference::build(&gaits, &dc);
+    let start = start_stance(&gaits, &dc).unwrap();
+    let policy = Policy::Classifiers(rules());
+    let (res, with) = course_queries(&gaits, &reference, &dc, &cc, &course, &start, &policy, &[], true);
+    let (res_fresh, fresh) = course_queries(&gaits, &reference, &dc, &cc, &course, &start, &policy, &[], false);
+    assert_eq!(res, res_fresh);
+    assert!(with.len() >= 3 && res.switches > 0, "{} queried states, {res:?}", with.len());
+    for (a, b) in with.iter().zip(&fresh) {
+        assert_eq!((a.touchdown, a.chosen), (b.touchdown, b.chosen));
+        assert_eq!(a.outcomes, b.outcomes, "touchdown {}", a.touchdown);
     }
 }

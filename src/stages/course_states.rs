@@ -169,7 +169,7 @@ impl Stage for CourseStates {
             .map(|c| {
                 let terrain = random_course(&cc, derive_seed(ctx.seed, &format!("course_states/course{c}")));
                 let pert = if c < perturbed_courses { &perturbations[..] } else { &[] };
-                let (_, q) = course_queries(&gaits, &reference, &dc, &cc, &terrain, &start, &policy, pert);
+                let (_, q) = course_queries(&gaits, &reference, &dc, &cc, &terrain, &start, &policy, pert, true);
                 pb.inc(1);
                 q
             })

@@ -374,7 +374,10 @@ pub enum Perturbation {
 /// (see [`QueryState`]): the states a supervisor meets on real courses, for
 /// dataset aggregation. With `perturbations`, each state with a stair ahead
 /// is labelled again after each of them: whether a label holds when the
-/// state changes by less than any feature resolves.
+/// state changes by less than any feature resolves. `replay`: the running
+/// controller's label trial is read off the log of its previous one where
+/// that covers it (as the oracle does); `false` simulates every label trial,
+/// the reference the replay is tested against.
 #[allow(clippy::too_many_arguments)]
 pub fn course_queries(
     gaits: &Arc<GaitSet>,
@@ -385,6 +388,7 @@ pub fn course_queries(
     start: &Stance,
     policy: &Policy,
     perturbations: &[Perturbation],
+    replay: bool,
 ) -> (CourseResult, Vec<QueryState>) {
     let mut out = Vec::new();
     let mut n = 0usize;
@@ -400,7 +404,7 @@ pub fn course_queries(
         };
         let edge = queried_stair(td, &ep.terrain, dc).map(|s| s.x);
         let ng = ep.gaits.gaits.len();
-        let replayed = replay_running(ep, edge, &memo, dc);
+        let replayed = if replay { replay_running(ep, edge, &memo, dc) } else { None };
         let mut logs: Vec<Option<TrialLog>> = vec![None; ng];
         let outcomes = (0..ng)
             .map(|g| match replayed {
