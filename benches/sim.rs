@@ -3,7 +3,9 @@
 //! flat ground from its steady gait (10 s after the start state).
 //!
 //! Then the same stance and gait at 10 stair heights with their shared run
-//! up to the stair, as `stairs_dataset` simulates them.
+//! up to the stair, as `stairs_dataset` simulates them; and the climbing
+//! oracle on one two-stair course, with and without replaying its running
+//! controller's look-ahead (throughput: courses).
 //!
 //! `cargo bench --bench sim`. Throughput is in physics steps (1 ms of
 //! simulated time each): criterion's "elem/s" divided by 1000 is simulated
@@ -106,6 +108,21 @@ fn bench(c: &mut Criterion) {
             })
         },
     );
+
+    // The oracle on one two-stair course (3 cm then 15 cm), replaying the
+    // running controller's look-ahead against simulating every look-ahead
+    // (`supervisor_eval`'s costliest policy).
+    use gaitlab::sim::biped::supervisor::{run_course, CourseConfig, Policy};
+    use gaitlab::sim::biped::{Stair, Terrain};
+    let start = gaitlab::stages::supervisor_eval::start_stance(&gaits, &cfg).unwrap();
+    let cc = CourseConfig { stairs: 2, horizon_s: 12.0, ..CourseConfig::default() };
+    let course = Terrain::with_stairs(vec![Stair { x: 1.5, h: 0.03 }, Stair { x: 4.0, h: 0.15 }]);
+    g.throughput(Throughput::Elements(1));
+    for (name, policy) in [("oracle", Policy::Oracle), ("oracle_without_replay", Policy::OracleWithoutReplay)] {
+        g.bench_function(format!("course_2_stairs_{name}"), |b| {
+            b.iter(|| run_course(&gaits, &reference, &cfg, &cc, &course, &start, &policy))
+        });
+    }
     g.finish();
 }
 
