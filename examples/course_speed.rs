@@ -2,12 +2,11 @@
 //! 3–30 cm, 40 s), one course at a time on one thread, interleaved: every
 //! policy of the stage run separately (the oracle simulating each look-ahead
 //! afresh, `Policy::OracleWithoutReplay`) against all of them run shared
-//! (`run_course_shared`, the oracle replaying), and checks the results are
-//! identical. Classifiers from a paper run's `gpc` models (`MODELS`, default
+//! (`run_course_shared`, the oracle replaying), and the oracle alone with
+//! replay; checks the results are identical. Classifiers from a paper run's `gpc` models (`MODELS`, default
 //! `datasets`).
 //!
 //! `COURSES=6 RAYON_NUM_THREADS=1 cargo run --release --example course_speed`
-//! (2026-12-20: 14.23 s separately, 9.43 s shared, the oracle 9.29 s of the 14.23)
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -39,7 +38,7 @@ fn main() -> anyhow::Result<()> {
     let separate: Vec<&Policy> = policies.iter().map(|(_, p)| p).chain([&Policy::OracleWithoutReplay]).collect();
     let shared: Vec<&Policy> = policies.iter().map(|(_, p)| p).chain([&Policy::Oracle]).collect();
     let mut t_sep = vec![0.0; separate.len()];
-    let mut t_shared = 0.0;
+    let (mut t_shared, mut t_oracle) = (0.0, 0.0);
     for c in 0..n {
         let course = random_course(&cc, 1000 + c);
         let mut alone = Vec::new();
@@ -49,14 +48,19 @@ fn main() -> anyhow::Result<()> {
             t_sep[i] += t.elapsed().as_secs_f64();
         }
         let t = Instant::now();
+        let oracle = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Oracle);
+        t_oracle += t.elapsed().as_secs_f64();
+        let t = Instant::now();
         let together = run_course_shared(&gaits, &reference, &dc, &cc, &course, &start, &shared);
         t_shared += t.elapsed().as_secs_f64();
         assert_eq!(alone, together, "course {c}");
+        assert_eq!(alone.last(), Some(&oracle), "course {c}: the oracle with replay");
     }
     let names: Vec<String> = policies.iter().map(|(n, _)| n.clone()).chain(["oracle".to_string()]).collect();
     for (name, t) in names.iter().zip(&t_sep) {
         println!("{name:>10}: {t:6.2} s alone");
     }
+    println!("    oracle: {t_oracle:6.2} s alone, replaying its running controller's look-ahead");
     let total: f64 = t_sep.iter().sum();
     println!("{n} courses: all policies separately {total:.2} s, shared {t_shared:.2} s ({:.2}x)", total / t_shared);
     Ok(())

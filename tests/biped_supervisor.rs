@@ -45,6 +45,15 @@ impl Classifier for HeightRule {
     }
 }
 
+/// The dataset settings with a short warm-up (8 s, stable-gait states from
+/// the next 4 s), for CI-sized runs; their reference sets and start stance.
+fn short_setup(gaits: &Arc<GaitSet>) -> (DatasetConfig, Reference, gaitlab::sim::biped::dataset::Stance) {
+    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
+    let reference = Reference::build(gaits, &dc);
+    let start = start_stance(gaits, &dc).unwrap();
+    (dc, reference, start)
+}
+
 /// The seed's three controllers (walk, slow walk, high step): the gait file without the added ones.
 fn seed_three() -> GaitSet {
     let mut g = GaitSet::builtin();
@@ -63,10 +72,8 @@ fn rules() -> Vec<Bound> {
 #[test]
 fn the_supervisor_picks_high_step_before_a_high_stair_and_walk_after() {
     let gaits = Arc::new(seed_three());
-    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { horizon_s: 12.0, ..CourseConfig::default() };
-    let reference = Reference::build(&gaits, &dc);
-    let start = start_stance(&gaits, &dc).unwrap();
+    let (dc, reference, start) = short_setup(&gaits);
     let course = Terrain::with_stairs(vec![Stair { x: 2.0, h: 0.15 }, Stair { x: 5.0, h: 0.03 }]);
     let sup = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Classifiers(rules()));
     // A 15 cm stair ahead: only the high step is predicted to succeed; past
@@ -114,10 +121,8 @@ fn the_supervisor_works_with_an_added_controller() {
     let e = classifier_policies(three, &gaits).err().unwrap().to_string();
     assert!(e.contains("success_step_copy"), "{e}");
 
-    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { horizon_s: 8.0, ..CourseConfig::default() };
-    let reference = Reference::build(&gaits, &dc);
-    let start = start_stance(&gaits, &dc).unwrap();
+    let (dc, reference, start) = short_setup(&gaits);
     let course = Terrain::with_stairs(vec![Stair { x: 2.0, h: 0.15 }]);
     let sup = run_course(&gaits, &reference, &dc, &cc, &course, &start, &p.remove(0).1);
     assert_eq!(sup.choices.len(), n);
@@ -159,10 +164,8 @@ fn the_oracle_climbs_a_stair_the_walk_cannot() {
     use gaitlab::sim::biped::supervisor::random_course;
     use gaitlab::stages::supervisor_eval::evaluate;
     let gaits = Arc::new(seed_three());
-    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { stairs: 2, horizon_s: 12.0, ..CourseConfig::default() };
-    let reference = Reference::build(&gaits, &dc);
-    let start = start_stance(&gaits, &dc).unwrap();
+    let (dc, reference, start) = short_setup(&gaits);
     let mut courses = vec![
         Terrain::with_stairs(vec![Stair { x: 1.5, h: 0.03 }, Stair { x: 4.0, h: 0.15 }]),
         Terrain::with_stairs(vec![Stair { x: 2.5, h: 0.03 }, Stair { x: 4.5, h: 0.15 }]),
@@ -196,12 +199,10 @@ fn the_oracle_climbs_a_stair_the_walk_cannot() {
 fn course_states_are_labelled_per_controller_by_simulation() {
     use gaitlab::sim::biped::dataset::Reason;
     use gaitlab::sim::biped::supervisor::{course_queries, Perturbation, QueryState};
-    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { horizon_s: 8.0, ..CourseConfig::default() };
     let course = Terrain::with_stairs(vec![Stair { x: 2.5, h: 0.15 }]);
     let gaits = Arc::new(GaitSet::builtin());
-    let reference = Reference::build(&gaits, &dc);
-    let start = start_stance(&gaits, &dc).unwrap();
+    let (dc, reference, start) = short_setup(&gaits);
     // Null perturbations repeat each label exactly; with the stair moved 20 m further
     // away, past where any controller walks within the trial's horizon, none climbs it.
     let perts = [Perturbation::Push(0.0), Perturbation::StairShift(0.0), Perturbation::StairShift(20.0)];
@@ -248,9 +249,7 @@ fn a_trial_log_replays_the_later_trials_of_its_run_bit_for_bit() {
     use gaitlab::sim::biped::dataset::{trial, trial_logged};
     use gaitlab::sim::biped::{Episode, Fsm, StepEvent};
     let gaits = Arc::new(seed_three());
-    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
-    let reference = Reference::build(&gaits, &dc);
-    let start = start_stance(&gaits, &dc).unwrap();
+    let (dc, reference, start) = short_setup(&gaits);
     let edge = 1.2;
     for g in [2, 0] {
         let terrain = Terrain::with_stairs(vec![Stair { x: edge, h: 0.15 }]);
@@ -281,10 +280,8 @@ fn a_trial_log_replays_the_later_trials_of_its_run_bit_for_bit() {
 fn the_oracle_with_replayed_look_aheads_equals_the_oracle_without() {
     use gaitlab::sim::biped::supervisor::random_course;
     let gaits = Arc::new(GaitSet::builtin());
-    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { stairs: 2, horizon_s: 10.0, ..CourseConfig::default() };
-    let reference = Reference::build(&gaits, &dc);
-    let start = start_stance(&gaits, &dc).unwrap();
+    let (dc, reference, start) = short_setup(&gaits);
     for c in 0..3 {
         let course = random_course(&cc, 7 + c);
         let with = run_course(&gaits, &reference, &dc, &cc, &course, &start, &Policy::Oracle);
@@ -301,10 +298,8 @@ fn the_oracle_with_replayed_look_aheads_equals_the_oracle_without() {
 fn shared_course_runs_equal_separate_runs() {
     use gaitlab::sim::biped::supervisor::{random_course, run_course_shared};
     let gaits = Arc::new(seed_three());
-    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { stairs: 3, horizon_s: 10.0, ..CourseConfig::default() };
-    let reference = Reference::build(&gaits, &dc);
-    let start = start_stance(&gaits, &dc).unwrap();
+    let (dc, reference, start) = short_setup(&gaits);
     let policies = [
         Policy::Classifiers(rules()),
         Policy::Single(0),
@@ -326,23 +321,22 @@ fn shared_course_runs_equal_separate_runs() {
 
 /// Course-state labels with the running controller's trial replayed equal
 /// the labels simulated afresh, in every field, for a supervisor that
-/// switches between controllers on a two-stair course (the replayed trials
-/// are the running controller's, between the queried touchdowns where it
-/// keeps its controller).
+/// switches between controllers on a two-stair course.
 #[test]
 fn replayed_course_state_labels_equal_fresh_ones() {
     use gaitlab::sim::biped::supervisor::course_queries;
     let gaits = Arc::new(seed_three());
-    let dc = DatasetConfig { warmup_s: 8.0, sample_s: 4.0, ..DatasetConfig::default() };
     let cc = CourseConfig { horizon_s: 10.0, ..CourseConfig::default() };
     let course = Terrain::with_stairs(vec![Stair { x: 2.0, h: 0.04 }, Stair { x: 4.5, h: 0.15 }]);
-    let reference = Reference::build(&gaits, &dc);
-    let start = start_stance(&gaits, &dc).unwrap();
+    let (dc, reference, start) = short_setup(&gaits);
     let policy = Policy::Classifiers(rules());
     let (res, with) = course_queries(&gaits, &reference, &dc, &cc, &course, &start, &policy, &[], true);
     let (res_fresh, fresh) = course_queries(&gaits, &reference, &dc, &cc, &course, &start, &policy, &[], false);
     assert_eq!(res, res_fresh);
     assert!(with.len() >= 3 && res.switches > 0, "{} queried states, {res:?}", with.len());
+    // The replay is tried: consecutive queried states facing the same stair
+    // (the controller chosen at the first still runs at the second).
+    assert!(with.windows(2).any(|w| w[0].stair_ahead && w[0].x[18] == w[1].x[18]), "no replay was possible");
     for (a, b) in with.iter().zip(&fresh) {
         assert_eq!((a.touchdown, a.chosen), (b.touchdown, b.chosen));
         assert_eq!(a.outcomes, b.outcomes, "touchdown {}", a.touchdown);

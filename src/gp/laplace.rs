@@ -358,12 +358,6 @@ pub fn laplace_predict_latent_batch(
     sqrt_w: &[f64],
     l: &Mat<f64>,
 ) -> Vec<(f64, f64)> {
-    match ks {
-        [] => return Vec::new(),
-        // One point (the supervisor's queries): no transposed copies.
-        [k] => return vec![laplace_predict_latent(k, kss, beta, sqrt_w, l)],
-        _ => {}
-    }
     let (n, m) = (l.nrows(), ks.len());
     let mut rows = vec![0.0; n * m];
     for (k, kv) in ks.iter().enumerate() {

@@ -166,10 +166,13 @@ pub fn solve_lower(l: &Mat<f64>, b: &mut [f64]) {
 pub fn solve_lower_rows(l: &Mat<f64>, b: &mut [f64], m: usize) {
     let n = l.nrows();
     assert_eq!(b.len(), n * m, "solve_lower_rows: {} values for {n} rows of {m}", b.len());
-    if m <= 1 {
-        // One right-hand side (or none): the same operations in `solve_lower`'s
-        // plain loop, which the row-wise loop below would run one value at a time.
-        return solve_lower(l, b);
+    match m {
+        0 => return,
+        // One right-hand side (the supervisor's one-point queries): the same
+        // operations in `solve_lower`'s loop, which the row-wise loop below
+        // would run one value at a time, several times slower.
+        1 => return solve_lower(l, b),
+        _ => {}
     }
     for j in 0..n {
         let col = l.col_as_slice(j);
@@ -478,7 +481,8 @@ pub(crate) mod tests {
         let a = random_spd(37, 5);
         let mut l = a.clone();
         chol_in_place(&mut l, "test").unwrap();
-        for m in [1, 5] {
+        // m = 1 is `solve_lower` itself; 2 and 5 take the row-wise loop.
+        for m in [2, 5] {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
             let rhs: Vec<Vec<f64>> = (0..m).map(|_| (0..37).map(|_| rng.random::<f64>() - 0.5).collect()).collect();
             let mut rows = vec![0.0; 37 * m];

@@ -218,17 +218,18 @@ impl Stage for CourseStates {
             m.insert("perturbed_rows".into(), np);
             // Trials whose outcome (reason and time) is the unperturbed one to the step:
             // a perturbation that changed nothing (e.g. rounded away) shows here.
-            let mut trials: Vec<bool> = Vec::new();
+            let (mut same, mut trials) = (0usize, 0usize);
             for q in &perturbed {
                 for pr in &q.perturbed {
-                    trials
-                        .extend(pr.iter().zip(&q.outcomes).map(|(a, b)| a.reason == b.reason && a.time_s == b.time_s));
+                    trials += pr.len();
+                    same += pr
+                        .iter()
+                        .zip(&q.outcomes)
+                        .filter(|(a, b)| a.reason == b.reason && a.time_s == b.time_s)
+                        .count();
                 }
             }
-            m.insert(
-                "perturbed_trials_identical_rate".into(),
-                trials.iter().filter(|&&t| t).count() as f64 / trials.len().max(1) as f64,
-            );
+            m.insert("perturbed_trials_identical_rate".into(), same as f64 / trials.max(1) as f64);
             for g in 0..ng {
                 let name = &gaits.gaits[g].name;
                 let (agree, ceiling) = repeatability(&perturbed, g);

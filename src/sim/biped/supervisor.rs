@@ -230,27 +230,65 @@ pub fn course_state(td: &Touchdown, terrain: &Terrain, dc: &DatasetConfig, cc: &
     Some(extended_state(&td.body, td.ground_y, delta, h))
 }
 
-/// The dataset's trial from a clone of `ep` switched to controller `g`
-/// (the oracle's look-ahead and a course state's label), with its log.
-fn logged_trial_from(
-    ep: &Episode,
-    g: usize,
+/// The dataset's trials from one touchdown, one per controller asked for
+/// (the oracle's look-aheads, a course state's labels): each simulated from
+/// a clone of the episode switched to that controller, except the running
+/// controller's, which is read off `memo` (the log of a trial of this run
+/// since it last changed controller) where that log covers it. Given a
+/// memo, the simulated trials keep their logs, so that
+/// [`LookAheads::update_memo`] can make the chosen controller's the new one.
+struct LookAheads<'a> {
+    ep: &'a Episode,
     edge: Option<f64>,
-    reference: &Reference,
-    dc: &DatasetConfig,
-) -> (TrialResult, TrialLog) {
-    let mut ahead = ep.clone();
-    ahead.switch_gait(g);
-    trial_logged(&mut ahead, edge, reference, dc)
+    reference: &'a Reference,
+    dc: &'a DatasetConfig,
+    replayed: Option<TrialResult>,
+    /// Per controller, the log of its simulated trial (`None` without a memo).
+    logs: Option<Vec<Option<TrialLog>>>,
 }
 
-/// The trial of the running controller from here on stair `edge`, read off
-/// `memo` (the log of a trial of this run since it last changed controller)
-/// where that log covers it.
-fn replay_running(ep: &Episode, edge: Option<f64>, memo: &Option<TrialLog>, dc: &DatasetConfig) -> Option<TrialResult> {
-    memo.as_ref()
-        .filter(|log| log.gait == ep.fsm.gait && log.edge == edge)
-        .and_then(|log| log.replay(ep.time, ep.hip().0, dc))
+impl<'a> LookAheads<'a> {
+    fn new(
+        ep: &'a Episode,
+        edge: Option<f64>,
+        reference: &'a Reference,
+        dc: &'a DatasetConfig,
+        memo: Option<&Option<TrialLog>>,
+    ) -> Self {
+        let replayed = memo
+            .and_then(Option::as_ref)
+            .filter(|log| log.gait == ep.fsm.gait && log.edge == edge)
+            .and_then(|log| log.replay(ep.time, ep.hip().0, dc));
+        let logs = memo.map(|_| vec![None; ep.gaits.gaits.len()]);
+        LookAheads { ep, edge, reference, dc, replayed, logs }
+    }
+
+    /// Controller `g`'s trial.
+    fn trial(&mut self, g: usize) -> TrialResult {
+        match (self.replayed, &mut self.logs) {
+            (Some(r), _) if g == self.ep.fsm.gait => r,
+            (_, Some(logs)) => {
+                let mut ahead = self.ep.clone();
+                ahead.switch_gait(g);
+                let (r, log) = trial_logged(&mut ahead, self.edge, self.reference, self.dc);
+                logs[g] = Some(log);
+                r
+            }
+            (_, None) => {
+                let mut ahead = self.ep.clone();
+                ahead.switch_gait(g);
+                trial(&mut ahead, self.edge, self.reference, self.dc)
+            }
+        }
+    }
+
+    /// After `chosen` takes over: its simulated trial's log becomes the memo;
+    /// a replayed one (the running controller kept) leaves the memo as it is.
+    fn update_memo(self, chosen: usize, memo: &mut Option<TrialLog>) {
+        if let Some(log) = self.logs.and_then(|mut logs| logs.get_mut(chosen).and_then(Option::take)) {
+            *memo = Some(log);
+        }
+    }
 }
 
 fn decide(
@@ -287,23 +325,10 @@ fn oracle_choice(
 ) -> usize {
     let toe = td.body.toe(Side::Right).0;
     let edge = ep.terrain.next_stair(toe).map(|i| ep.terrain.stairs[i].x);
-    let replayed = memo.as_deref().and_then(|m| replay_running(ep, edge, m, dc));
+    let mut look = LookAheads::new(ep, edge, reference, dc, memo.as_deref());
     let mut best = (0usize, f64::NEG_INFINITY);
-    let mut logs: Vec<Option<TrialLog>> = vec![None; ep.gaits.gaits.len()];
     for g in 0..ep.gaits.gaits.len() {
-        let TrialResult { reason, time_s, .. } = match replayed {
-            Some(r) if g == ep.fsm.gait => r,
-            _ if memo.is_none() => {
-                let mut ahead = ep.clone();
-                ahead.switch_gait(g);
-                trial(&mut ahead, edge, reference, dc)
-            }
-            _ => {
-                let (r, log) = logged_trial_from(ep, g, edge, reference, dc);
-                logs[g] = Some(log);
-                r
-            }
-        };
+        let TrialResult { reason, time_s, .. } = look.trial(g);
         if reason == Reason::Success {
             best = (g, f64::INFINITY);
             break;
@@ -314,8 +339,8 @@ fn oracle_choice(
             best = (g, score);
         }
     }
-    if let (Some(memo), Some(log)) = (memo, logs.get_mut(best.0).and_then(Option::take)) {
-        *memo = Some(log);
+    if let Some(memo) = memo {
+        look.update_memo(best.0, memo);
     }
     best.0
 }
@@ -392,7 +417,7 @@ pub fn course_queries(
 ) -> (CourseResult, Vec<QueryState>) {
     let mut out = Vec::new();
     let mut n = 0usize;
-    // The log of the running controller's label trial (see `oracle_choice`).
+    // The log of the running controller's label trial (see `LookAheads`).
     let mut memo: Option<TrialLog> = None;
     let ctx = CourseCtx { gaits, reference, dc, cc, terrain, start };
     let mut res = run_shared(&ctx, &[policy], &mut |_, ep, td, chosen| {
@@ -404,19 +429,9 @@ pub fn course_queries(
         };
         let edge = queried_stair(td, &ep.terrain, dc).map(|s| s.x);
         let ng = ep.gaits.gaits.len();
-        let replayed = if replay { replay_running(ep, edge, &memo, dc) } else { None };
-        let mut logs: Vec<Option<TrialLog>> = vec![None; ng];
-        let outcomes = (0..ng)
-            .map(|g| match replayed {
-                Some(r) if g == ep.fsm.gait => r,
-                _ => {
-                    let (r, log) = logged_trial_from(ep, g, edge, reference, dc);
-                    logs[g] = Some(log);
-                    r
-                }
-            })
-            .collect();
-        memo = logs[chosen].take().or_else(|| memo.take().filter(|m| m.gait == chosen));
+        let mut look = LookAheads::new(ep, edge, reference, dc, replay.then_some(&memo));
+        let outcomes = (0..ng).map(|g| look.trial(g)).collect();
+        look.update_memo(chosen, &mut memo);
         let perturbed = match edge {
             Some(e) => perturbations
                 .iter()
@@ -437,7 +452,7 @@ pub fn course_queries(
     (res.remove(0), out)
 }
 
-/// [`logged_trial_from`] after `pert`, without the log; the stair to climb is the one at `edge`.
+/// Controller `g`'s trial after `pert`; the stair to climb is the one at `edge`.
 fn perturbed_trial_from(
     ep: &Episode,
     g: usize,
@@ -614,9 +629,6 @@ fn split(
         part.choices[g] += 1;
     };
     let n = groups.len();
-    if n == 0 {
-        return Vec::new();
-    }
     let mut groups = groups.into_iter();
     let mut out = Vec::with_capacity(n);
     for (g, members) in groups.by_ref().take(n - 1) {
