@@ -104,6 +104,67 @@ fn a_tuned_gait_beats_its_starting_point_on_its_own_score() {
     assert_eq!(data::column_f64(&df, "p_state0_swing_hip", &history).unwrap()[0], start.gaits[2].state0.swing_hip);
 }
 
+/// `pushes_mps` runs every stair trial once per push, from the stance with
+/// its horizontal velocities changed: a zero push is the unpushed objective
+/// again (the same trials twice: the same success fraction, twice the stair
+/// time), and a push of 0.2 m/s changes what the trials simulate.
+#[test]
+fn pushes_run_each_stair_trial_once_per_push_from_a_changed_state() {
+    let base = "controller = \"high_step\"\nheights_m = [0.15, 0.25]\ndistances_m = [0.4, 1.2]\nstances_per_gait = 1\n\
+                own_stances = 1\nwarmup_s = 8.0\nsample_s = 6.0\nflat_s = 14.0\n";
+    let gaits = GaitSet::builtin();
+    let g = gaits.index("high_step").unwrap();
+    let score =
+        |pushes: &str| objective(&params(&format!("{base}pushes_mps = {pushes}")), &gaits).evaluate(&gaits.gaits[g]);
+    let (plain, twice, pushed) = (score("[0.0]"), score("[0.0, 0.0]"), score("[0.2]"));
+    assert!(plain.success_fraction > 0.0, "{plain:?}");
+    assert_eq!(twice.success_fraction, plain.success_fraction);
+    let stairs = |s: &gaitlab::sim::biped::tune::Scored| s.sim_seconds - 14.0;
+    assert!((stairs(&twice) - 2.0 * stairs(&plain)).abs() < 1e-9, "{twice:?} vs {plain:?}");
+    assert_ne!(stairs(&pushed), stairs(&plain), "a push must change the trials");
+}
+
+/// With `courses`, each generation draws its own courses, and the gait
+/// written is the validation winner: its validation score is the stage's
+/// `final_score`, at least the start's (`initial_score`), and re-scoring
+/// the written gait on the validation draw gives it again.
+#[test]
+fn with_courses_each_generation_draws_new_courses_and_the_validation_winner_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = params(
+        "controller = \"tall_step\"\ncourses = 2\ncourse_stairs = 2\nvalidation_courses = 3\nwarmup_s = 8.0\n\
+         sample_s = 6.0\nflat_s = 14.0\nspeed_min_mps = 0.6\nspeed_max_mps = 1.4\ngenerations = 2\npopulation = 3",
+    );
+    let c = ctx(dir.path(), "out", &p);
+    let m = GaitTune::run(&p, &c).unwrap();
+    for k in ["validation_score_start", "validation_score_best", "validation_score_mean", "validation_chosen"] {
+        assert!(m.contains_key(k), "{k} missing: {m:?}");
+    }
+    assert_eq!(m["initial_score"], m["validation_score_start"]);
+    assert!(m["final_score"] >= m["initial_score"], "{m:?}");
+    let chosen = ["start", "best", "mean"][m["validation_chosen"] as usize];
+    assert_eq!(m["final_score"], m[&format!("validation_score_{chosen}")]);
+    let (gaits_out, history) = outputs(&c);
+    assert_eq!(data::column_f64(&data::read_table(&history).unwrap(), "score", &history).unwrap().len(), 7);
+    // The stage's objective, rebuilt: draws differ, and the validation draw re-scores the written gait.
+    let start = GaitSet::builtin();
+    let g = start.index("tall_step").unwrap();
+    let mut obj = objective(&p, &start);
+    let set = std::sync::Arc::new(start.clone());
+    let seed = gaitlab::seed::derive_seed(2008, "gait_tune/tall_step/0");
+    obj.courses = Some(gaitlab::sim::biped::tune::CourseSet {
+        cfg: gaitlab::sim::biped::supervisor::CourseConfig { stairs: 2, ..Default::default() },
+        start: gaitlab::stages::supervisor_eval::start_stance(&set, &obj.cfg).unwrap(),
+        count: 3,
+        seed: gaitlab::seed::derive_seed(seed, "courses"),
+    });
+    let cs = obj.courses.as_ref().unwrap();
+    assert_ne!(cs.courses(1), cs.courses(2), "each draw must be new courses");
+    let tuned = GaitSet::load(&gaits_out).unwrap();
+    assert_eq!(obj.evaluate_on(&tuned.gaits[g], 3).score, m["final_score"]);
+    assert_eq!(obj.evaluate_on(&start.gaits[g], 3).score, m["initial_score"]);
+}
+
 /// `start_from` adds a controller that is not in the file, as a copy of
 /// another, at the end, and tunes it; the others are written unchanged. A
 /// `start_from` that is not in the file is named in the error.
@@ -181,7 +242,11 @@ fn an_unknown_controller_names_the_stage_the_parameter_and_the_known_ones() {
 #[test]
 fn the_tuning_pipelines_are_valid() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    for name in ["tune", "tune_smoke"] {
+    for (name, stages) in [
+        ("tune", &["tune_high_step", "tune_walk", "tune_slow_walk", "tune_tall_step", "report"][..]),
+        ("tune_smoke", &["tune_high_step", "tune_walk", "tune_slow_walk", "tune_tall_step", "report"][..]),
+        ("tune_robust", &["tune_tall_step_robust", "report"][..]),
+    ] {
         let file = std::fs::read_to_string(root.join(format!("pipelines/{name}.toml"))).unwrap();
         let ws = common::Ws::new(&file);
         std::fs::write(ws.path("pipelines/gaits.toml"), gaitlab::sim::biped::gait::GAITS_TOML).unwrap();
@@ -189,7 +254,7 @@ fn the_tuning_pipelines_are_valid() {
         let err = common::stderr(&out);
         assert!(out.status.success(), "{name}: {err}");
         let text = String::from_utf8_lossy(&out.stdout).to_string() + &err;
-        for stage in ["tune_high_step", "tune_walk", "tune_slow_walk", "tune_tall_step", "report"] {
+        for stage in stages {
             assert!(text.contains(stage), "{name}: {stage} not planned:\n{text}");
         }
     }

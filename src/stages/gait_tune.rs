@@ -18,10 +18,25 @@
 //! then a touchdown within `stable_threshold` of the candidate's own
 //! stable-gait set, sampled from its flat run in [`warmup_s`,
 //! `warmup_s + sample_s`]) over every (stance, `distances_m`, `heights_m`)
-//! triple. Stances: `stances_per_gait` right touchdowns, evenly spaced in
+//! triple, each once per `pushes_mps` entry (the start state's horizontal
+//! velocities changed by that much; the default, 0 alone, is the stance as
+//! it is). Stances: `stances_per_gait` right touchdowns, evenly spaced in
 //! that window, of each controller in `stance_gaits` as the input file has
 //! it (fixed during the search), plus `own_stances` from each candidate's
 //! own window.
+//!
+//! **Courses instead of the stair set** (`courses` > 0): the success
+//! fraction is the share of stairs a candidate climbs alone on `courses`
+//! random courses (`course_stairs` stairs of `course_height_min_m` …
+//! `course_height_max_m`, gaps as `supervisor_eval`'s) from
+//! `supervisor_eval`'s start stance; each generation draws new courses,
+//! which all its candidates share (evaluation 0 has draw 0). A best score
+//! over generations is then partly a lucky draw, so the gait written is the
+//! best on `validation_courses` fresh courses of the start, the best-scoring
+//! candidate and the search's final mean (metrics `validation_score_*`,
+//! `validation_success_fraction_*`, `validation_chosen` 0/1/2; then
+//! `initial_score`/`final_score` and the success fractions are the
+//! validation ones, and `best_evaluation` of the mean is `evaluations`).
 //!
 //! A controller not yet in the file can be added: with `start_from` it is
 //! appended (lowest priority) as a copy of that controller and tuned from
@@ -66,8 +81,10 @@ use crate::data::{self, Table};
 use crate::opt::cmaes::{Cmaes, CmaesConfig};
 use crate::seed::derive_seed;
 use crate::sim::biped::dataset::DatasetConfig;
+use crate::sim::biped::supervisor::CourseConfig;
 use crate::sim::biped::tune::{
-    gait_file_text, param_index, param_kind, to_vec, ParamKind, ParamSpace, ScoreWeights, StairObjective, PARAM_NAMES,
+    gait_file_text, param_index, param_kind, to_vec, CourseSet, ParamKind, ParamSpace, ScoreWeights, Scored,
+    StairObjective, PARAM_NAMES,
 };
 use crate::sim::biped::GaitSet;
 
@@ -91,6 +108,18 @@ crate::stage_params! {
         heights_m: Vec<f64> = vec![0.15, 0.2, 0.25, 0.3], unit "m";
         /// Stair distances δ (stance toe to edge) of the stair set.
         distances_m: Vec<f64> = vec![0.2, 0.6, 1.0, 1.4, 1.8], unit "m";
+        /// Each stair trial is run once per push: m/s added to every link's horizontal velocity at the trial's start (0 = the stance as it is). Several make the score count only successes that survive a small change of the state (the course-state labels flip under changes of 1e-6: `course_states`).
+        pushes_mps: Vec<f64> = vec![0.0], unit "m/s";
+        /// Random stair courses per candidate (0: score on the stair set). With courses, the success fraction is the share of course stairs the candidate climbs alone from the supervisor's start stance, on courses drawn anew every generation (a generation's candidates share them), and the gait written is chosen on `validation_courses` fresh courses among the start, the best-scoring candidate and the search's final mean.
+        courses: usize = 0, unit "courses";
+        /// Stairs per course (with `courses`).
+        course_stairs: usize = 4, unit "stairs";
+        /// Lowest course stair.
+        course_height_min_m: f64 = 0.03, unit "m";
+        /// Highest course stair.
+        course_height_max_m: f64 = 0.30, unit "m";
+        /// Fresh courses that choose the gait written (with `courses`).
+        validation_courses: usize = 100, unit "courses";
         /// Controllers whose normal execution gives the fixed start stances; empty = every other controller.
         stance_gaits: Vec<String> = Vec::new(), unit "";
         /// Stances from each of `stance_gaits`.
@@ -151,6 +180,7 @@ impl GaitTuneParams {
         obj.speed_band = (self.speed_min_mps, self.speed_max_mps);
         obj.weights = ScoreWeights { success: self.weight_success, flat: self.weight_flat, speed: self.weight_speed };
         obj.flat_s = self.flat_s;
+        obj.pushes_mps = self.pushes_mps.clone();
         obj
     }
 
@@ -285,6 +315,26 @@ impl Stage for GaitTune {
         if p.distances_m.is_empty() || p.distances_m.iter().any(|d| !(*d > 0.0 && *d <= 10.0)) {
             return bad("distances_m", format!("expected one or more distances in (0, 10] m, got {:?}", p.distances_m));
         }
+        if p.pushes_mps.is_empty() || p.pushes_mps.iter().any(|v| !(v.abs() <= 1.0)) {
+            return bad("pushes_mps", format!("expected one or more pushes in [-1, 1] m/s, got {:?}", p.pushes_mps));
+        }
+        if p.courses > 0 {
+            if p.course_stairs == 0 || p.validation_courses == 0 {
+                return bad("courses", "with courses, course_stairs and validation_courses must be at least 1".into());
+            }
+            if !(p.course_height_min_m >= 0.0
+                && p.course_height_min_m <= p.course_height_max_m
+                && p.course_height_max_m <= 1.0)
+            {
+                return bad(
+                    "course_height_min_m",
+                    format!(
+                        "expected 0 <= course_height_min_m <= course_height_max_m <= 1, got {} and {}",
+                        p.course_height_min_m, p.course_height_max_m
+                    ),
+                );
+            }
+        }
         if p.stances_per_gait + p.own_stances == 0 {
             return bad(
                 "own_stances",
@@ -372,9 +422,21 @@ impl Stage for GaitTune {
                 p.stance_gaits
             );
         }
+        let seed = derive_seed(ctx.seed, &format!("gait_tune/{}/{}", p.controller, p.seed));
+        let mut obj = obj;
+        if p.courses > 0 {
+            let set = Arc::new(gaits.clone());
+            let cfg = CourseConfig {
+                stairs: p.course_stairs,
+                height_min_m: p.course_height_min_m,
+                height_max_m: p.course_height_max_m,
+                ..CourseConfig::default()
+            };
+            let start = super::supervisor_eval::start_stance(&set, &obj.cfg)?;
+            obj.courses = Some(CourseSet { cfg, start, count: p.courses, seed: derive_seed(seed, "courses") });
+        }
         let obj = Arc::new(obj);
 
-        let seed = derive_seed(ctx.seed, &format!("gait_tune/{}/{}", p.controller, p.seed));
         let cfg = CmaesConfig { lambda: p.population, sigma0: p.sigma0, penalty: p.penalty, seed };
         let mut es =
             Cmaes::new(&space.to_unit(&start), &cfg).map_err(|e| anyhow::anyhow!("stage `{}`: {e}", ctx.stage))?;
@@ -398,7 +460,7 @@ impl Stage for GaitTune {
             let scored: Vec<_> = cands
                 .par_iter()
                 .map(|(c, _)| {
-                    let s = obj.evaluate(c);
+                    let s = obj.evaluate_on(c, gen);
                     pb.inc(1);
                     s
                 })
@@ -417,6 +479,29 @@ impl Stage for GaitTune {
             es.tell(&xs, &fitness);
         }
 
+        let mut m = Metrics::new();
+        // With courses drawn anew per generation the best score is partly a lucky
+        // draw: the start, the best candidate and the final mean meet on fresh
+        // courses (draw generations + 1), and the best of them there is written.
+        let (first, best) = if let Some(cs) = &obj.courses {
+            let mut val = (*obj).clone();
+            val.courses = Some(CourseSet { count: p.validation_courses, ..cs.clone() });
+            let (mean, _) = es.repair(es.mean());
+            let picks = [start.clone(), best.1.clone(), space.gait(&start, &mean)];
+            let draw = p.generations + 1;
+            let scored: Vec<Scored> = picks.par_iter().map(|g| val.evaluate_on(g, draw)).collect();
+            for (name, s) in ["start", "best", "mean"].iter().zip(&scored) {
+                m.insert(format!("validation_score_{name}"), s.score);
+                m.insert(format!("validation_success_fraction_{name}"), s.success_fraction);
+            }
+            // Ties keep the earlier pick: the start unless something beats it.
+            let k = (1..3).fold(0, |k, i| if scored[i].score > scored[k].score { i } else { k });
+            m.insert("validation_chosen".into(), k as f64);
+            let eval = [0, best.3, evaluation][k];
+            (scored[0], (scored[k].score, picks[k].clone(), scored[k], eval))
+        } else {
+            (first, best)
+        };
         let (best_score, best_gait, best_parts, best_eval) = best;
         let mut out = gaits.clone();
         out.gaits[g] = best_gait;
@@ -446,7 +531,6 @@ impl Stage for GaitTune {
         data::write_parquet(ctx.output("history")?, &rows.table(&space), &ctx.file_meta())
             .context("writing the tuning history")?;
 
-        let mut m = Metrics::new();
         m.insert("initial_score".into(), first.score);
         m.insert("final_score".into(), best_score);
         m.insert("improvement".into(), best_score - first.score);

@@ -38,7 +38,8 @@ const fn list(name: &'static str, doc: &'static str) -> InputDecl {
 impl Stage for Report {
     const KIND: &'static str = "report";
     // v6: the label-repeatability table in the supervisor section (v5), with the driving classifiers' accuracy on the same states.
-    const VERSION: u32 = 6;
+    // v7: the supervisor section lists the climbing study's targets, met or not.
+    const VERSION: u32 = 7;
     const DOC: &'static str = "Markdown tables and SVG figures of the wired results (seed 001 Table 1, stair regions, calibration, supervisor, gait tuning, seed 000 Figs. 12–13)";
     type Params = ReportParams;
     fn inputs() -> Vec<InputDecl> {

@@ -1,7 +1,7 @@
 //! The supervisor: each policy's completion rate (8-stair courses and their
 //! first 1, 2, 4 stairs), per-stair success and mean stairs climbed, with 95 %
 //! intervals, falls, and the EP and Laplace supervisors compared course by
-//! course.
+//! course, and the climbing study's targets, met or not.
 
 use std::collections::BTreeMap;
 
@@ -218,6 +218,12 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     for line in &paired {
         b.para(line);
     }
+    let checks = targets(&rows);
+    if !checks.is_empty() {
+        b.para("Targets of the study (8-stair courses):");
+        b.md.push_str(&checks.iter().map(|c| format!("- {c}\n")).collect::<String>());
+        b.md.push('\n');
+    }
     limits(b);
     let cats: Vec<String> = rows.iter().map(|r| policy_display(&r.policy)).collect();
     let value = |e: Option<Est>| e.map_or(f64::NAN, |e| e.0);
@@ -239,6 +245,48 @@ pub(super) fn supervisor(b: &mut Builder) -> Result<(), ReportError> {
     b.figure("supervisor_stairs.svg", "stairs climbed per policy", plot::bar_svg(&stairs)?);
     Ok(())
 }
+/// The climbing study's targets for each supervisor present (EP and
+/// Laplace, plain and aggregated): per-stair success ≥ 0.93, completion ≥ 50 %,
+/// at least 20 points above the best single controller and within 10 points
+/// of the oracle, each met or not with the numbers.
+fn targets(rows: &[PolicyRow]) -> Vec<String> {
+    let completion = |r: &PolicyRow| r.completion.map(|e| e.0);
+    let is_supervisor = |p: &str| matches!(p, "ep" | "laplace" | "ep_agg" | "laplace_agg");
+    let best_single = rows
+        .iter()
+        .filter(|r| !is_supervisor(&r.policy) && r.policy != "oracle")
+        .filter_map(|r| completion(r).map(|c| (c, r)))
+        .max_by(|a, b| a.0.total_cmp(&b.0));
+    let oracle = rows.iter().find(|r| r.policy == "oracle").and_then(completion);
+    let verdict = |ok: bool| if ok { "**met**" } else { "**not met**" };
+    let mut out = Vec::new();
+    for r in rows.iter().filter(|r| is_supervisor(&r.policy)) {
+        let (Some(c), Some(s)) = (completion(r), r.stair_success.map(|e| e.0)) else { continue };
+        let name = policy_display(&r.policy);
+        let mut parts = vec![
+            format!("per-stair success ≥ 0.93 ({}): {}", fixed(Some(s), 3), verdict(s >= 0.93)),
+            format!("completion ≥ 0.50 ({}): {}", fixed(Some(c), 3), verdict(c >= 0.5)),
+        ];
+        if let Some((bc, br)) = best_single {
+            parts.push(format!(
+                "≥ 20 points above the best single controller ({}, {}): {}",
+                policy_display(&br.policy),
+                fixed(Some(bc), 3),
+                verdict(c >= bc + 0.2 - 1e-12)
+            ));
+        }
+        if let Some(o) = oracle {
+            parts.push(format!(
+                "within 10 points of the oracle ({}): {}",
+                fixed(Some(o), 3),
+                verdict(c >= o - 0.1 - 1e-12)
+            ));
+        }
+        out.push(format!("{name}: {}.", parts.join("; ")));
+    }
+    out
+}
+
 /// What limits the supervisor, per stair height, from the `course_states`
 /// metrics: each controller's success on the states the supervisor queried
 /// on training courses, some controller's (perfect choices), and each
@@ -412,6 +460,15 @@ mod tests {
         assert_eq!(l[i], "| policy | 1 stair | 2 stairs |");
         assert!(l.contains(&"| supervisor (EP) | 0.950 | — |"), "{l:?}");
         assert!(r.markdown.contains("greedy one-stair look-ahead, not an upper bound"));
+        // The targets: the best single controller is the tall step (1.000), the oracle 0.250.
+        assert!(
+            l.contains(
+                &"- supervisor (EP): per-stair success ≥ 0.93 (0.800): **not met**; completion ≥ 0.50 (0.750): \
+                  **met**; ≥ 20 points above the best single controller (tall step, 1.000): **not met**; within 10 \
+                  points of the oracle (0.250): **met**."
+            ),
+            "{l:?}"
+        );
         assert_eq!(r.figures.keys().collect::<Vec<_>>(), ["supervisor_completion.svg", "supervisor_stairs.svg"]);
     }
 

@@ -597,9 +597,28 @@ pub fn stair_trial(
     h: f64,
     g: usize,
 ) -> TrialResult {
+    stair_trial_pushed(gaits, reference, cfg, body, delta, h, g, 0.0)
+}
+
+/// [`stair_trial`] with every link's horizontal velocity changed by `push`
+/// m/s at the start ([`Episode::push`]; 0 is [`stair_trial`] bit for bit).
+#[allow(clippy::too_many_arguments)]
+pub fn stair_trial_pushed(
+    gaits: &Arc<GaitSet>,
+    reference: &Reference,
+    cfg: &DatasetConfig,
+    body: &BodyState,
+    delta: f64,
+    h: f64,
+    g: usize,
+    push: f64,
+) -> TrialResult {
     let edge = body.toe(Side::Right).0 + delta;
     let mut ep =
         Episode::new(gaits.clone(), Terrain::single(edge, h), body, Fsm { gait: g, state: 0 }).with_dt(cfg.dt_s);
+    if push != 0.0 {
+        ep.push(push);
+    }
     trial(&mut ep, Some(edge), reference, cfg)
 }
 

@@ -9,13 +9,15 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
+use super::dataset::Stance;
 use super::dataset::{
-    descriptor, normal_touchdowns, normalised, run_with, stair_trial, start_episode, DatasetConfig, Reason, Reference,
-    START_FSM_STATE,
+    descriptor, normal_touchdowns, normalised, run_with, stair_trial_pushed, start_episode, DatasetConfig, Reason,
+    Reference, START_FSM_STATE,
 };
 use super::episode::Episode;
 use super::gait::{Gait, GaitSet, StateParams};
 use super::model::{BodyState, Coords, Side};
+use super::supervisor::{random_course, run_course, CourseConfig, Policy};
 use super::terrain::{Stair, Terrain};
 use super::Fsm;
 
@@ -179,6 +181,14 @@ pub struct StairObjective {
     pub own_stances: usize,
     pub distances: Vec<f64>,
     pub heights: Vec<f64>,
+    /// Each stair trial is run once per push (m/s added to every link's
+    /// horizontal velocity at its start; 0 = the stance as it is): with
+    /// several, a candidate scores only for successes that survive a small
+    /// change of the state, not for ones that happen to come out right.
+    pub pushes_mps: Vec<f64>,
+    /// When set, the success fraction is over these random stair courses,
+    /// run by the candidate alone, instead of over the stair set.
+    pub courses: Option<CourseSet>,
     /// Flat-ground speed band (m/s) over `warmup_s`..`flat_s`; outside it costs score.
     pub speed_band: (f64, f64),
     pub weights: ScoreWeights,
@@ -228,6 +238,8 @@ impl StairObjective {
             own_stances,
             distances,
             heights,
+            pushes_mps: vec![0.0],
+            courses: None,
             speed_band: (1.35, 1.65),
             weights: ScoreWeights::default(),
             flat_s: 30.0,
@@ -245,8 +257,14 @@ impl StairObjective {
         self.evaluate(cand).score
     }
 
-    /// [`StairObjective::score`] with its parts.
+    /// [`StairObjective::score`] with its parts (courses, if any, of draw 0).
     pub fn evaluate(&self, cand: &Gait) -> Scored {
+        self.evaluate_on(cand, 0)
+    }
+
+    /// [`StairObjective::evaluate`] on the courses of `draw` (see
+    /// [`CourseSet::courses`]; the stair set does not depend on it).
+    pub fn evaluate_on(&self, cand: &Gait, draw: usize) -> Scored {
         let mut set = self.gaits.clone();
         set.gaits[self.g] = cand.clone();
         let set = Arc::new(set);
@@ -283,13 +301,36 @@ impl StairObjective {
             let b = right[k * right.len() / self.own_stances].body;
             stances.push(normalised(&b));
         }
-        let trials: Vec<(usize, f64, f64)> = (0..stances.len())
-            .flat_map(|s| self.distances.iter().flat_map(move |&d| self.heights.iter().map(move |&h| (s, d, h))))
+        if let Some(cs) = &self.courses {
+            // The candidate alone from the course start; the reference only serves the oracle.
+            let none = Reference { sets: vec![Vec::new(); set.gaits.len()] };
+            let (mut climbed, mut sim) = (0usize, self.flat_s);
+            let courses = cs.courses(draw);
+            for terrain in &courses {
+                let r = run_course(&set, &none, cfg, &cs.cfg, terrain, &cs.start, &Policy::Single(self.g));
+                climbed += r.stairs_climbed;
+                sim += r.time_s;
+            }
+            let frac = climbed as f64 / (courses.len() * cs.cfg.stairs).max(1) as f64;
+            return Scored {
+                score: w.success * frac + w.flat - w.speed * off,
+                success_fraction: frac,
+                speed_mps: v,
+                flat_survived_s: self.flat_s,
+                sim_seconds: sim,
+            };
+        }
+        let trials: Vec<(usize, f64, f64, f64)> = (0..stances.len())
+            .flat_map(|s| {
+                self.distances.iter().flat_map(move |&d| {
+                    self.heights.iter().flat_map(move |&h| self.pushes_mps.iter().map(move |&v| (s, d, h, v)))
+                })
+            })
             .collect();
         let mut ok = 0;
         let mut sim = self.flat_s;
-        for &(s, d, h) in &trials {
-            let r = stair_trial(&set, &reference, cfg, &stances[s], d, h, self.g);
+        for &(s, d, h, v) in &trials {
+            let r = stair_trial_pushed(&set, &reference, cfg, &stances[s], d, h, self.g, v);
             sim += r.time_s;
             ok += (r.reason == Reason::Success) as usize;
         }
@@ -301,6 +342,28 @@ impl StairObjective {
             flat_survived_s: self.flat_s,
             sim_seconds: sim,
         }
+    }
+}
+
+/// Random stair courses for [`StairObjective`]: `count` courses of
+/// `cfg.stairs` stairs each, from `start`, drawn anew for each `draw` (a
+/// CMA-ES generation: its candidates share them), so that a search cannot
+/// fit the outcomes of a fixed few courses.
+#[derive(Debug, Clone)]
+pub struct CourseSet {
+    pub cfg: CourseConfig,
+    pub start: Stance,
+    pub count: usize,
+    pub seed: u64,
+}
+
+impl CourseSet {
+    /// The courses of one draw: course c of draw k from seed
+    /// `derive_seed(seed, "draw{k}/course{c}")`.
+    pub fn courses(&self, draw: usize) -> Vec<Terrain> {
+        (0..self.count)
+            .map(|c| random_course(&self.cfg, crate::seed::derive_seed(self.seed, &format!("draw{draw}/course{c}"))))
+            .collect()
     }
 }
 
