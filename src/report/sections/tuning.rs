@@ -16,8 +16,10 @@ pub(super) fn tuning(b: &mut Builder) -> Result<(), ReportError> {
         "Each `gait_tune` stage searches one controller's FSM parameters by CMA-ES; its score (higher is better) \
          is the stair-set success fraction × its weight, plus the flat-run bonus, minus the speed-band penalty \
          (stage docs: `pipeline stages gait_tune`). Evaluation 0 is the controller as the stage received it; \
-         *final* is the best candidate, which the stage writes into its gait file. Scores of different stages are \
-         comparable only when their stair sets and weights are.",
+         *final* is the best candidate, which the stage writes into its gait file (with `courses`, scores are on \
+         each generation's own draw of courses, and the stage writes the winner on fresh validation courses \
+         instead: next table). Scores of different stages are comparable only when their stair sets and weights \
+         are.",
     );
     let mut t = MdTable::new(&[
         "stage",
@@ -48,6 +50,7 @@ pub(super) fn tuning(b: &mut Builder) -> Result<(), ReportError> {
         series.push(Series::new(&format!("{} ({})", display(&h.controller), h.stage), pts, Mark::Line, i));
     }
     b.table(&t);
+    validation(b);
     let plot = XyPlot {
         title: "gait tuning: best score so far".into(),
         x_label: "evaluations".into(),
@@ -58,6 +61,35 @@ pub(super) fn tuning(b: &mut Builder) -> Result<(), ReportError> {
     };
     b.figure("gait_tuning.svg", "best score so far against evaluations, per gait_tune stage", plot::xy_svg(&plot)?);
     Ok(())
+}
+
+/// Stages that scored on random courses: the start, the best candidate and
+/// the final CMA-ES mean on the same fresh validation courses, and which
+/// one the stage wrote.
+fn validation(b: &mut Builder) {
+    let picks = ["start", "best", "mean"];
+    let mut t = MdTable::new(&["stage", "start", "best candidate", "final mean", "written"]).labels(1);
+    for m in &b.inputs.metrics {
+        let Some(chosen) = m.metrics.get("validation_chosen") else { continue };
+        let cell = |p: &str| {
+            let g = |k: &str| m.metrics.get(&format!("validation_{k}_{p}")).copied();
+            format!("{} ({})", fixed(g("score"), 2), fixed(g("success_fraction"), 3))
+        };
+        let written = picks.get(*chosen as usize).copied().unwrap_or("?");
+        let mut row = vec![format!("`{}`", m.stage)];
+        row.extend(picks.iter().map(|p| cell(p)));
+        row.push(written.replace("best", "best candidate").replace("mean", "final mean"));
+        t.push(row);
+    }
+    if t.is_empty() {
+        return;
+    }
+    b.para(
+        "Stages scored on random courses (`courses`): score (share of course stairs climbed) of the start, the \
+         best-scoring candidate and the search's final mean, on the same fresh validation courses; the stage writes \
+         the best of them.",
+    );
+    b.table(&t);
 }
 
 #[cfg(test)]
@@ -91,5 +123,35 @@ mod tests {
         assert!(crate::report::plot::tests::polyline_lengths(svg).contains(&4));
         // gait_tune metrics are shown here, not again under "Other metrics"
         assert!(!r.markdown.contains("Other metrics"), "{}", r.markdown);
+        assert!(!r.markdown.contains("validation courses;"), "no courses stage, no validation table");
+    }
+
+    #[test]
+    fn a_courses_stage_shows_its_validation_picks() {
+        let mut kv: Vec<(String, f64)> = vec![("validation_chosen".into(), 2.0)];
+        for (p, s, f) in [("start", 120.5, 0.905), ("best", 126.5, 0.965), ("mean", 127.0, 0.97)] {
+            kv.push((format!("validation_score_{p}"), s));
+            kv.push((format!("validation_success_fraction_{p}"), f));
+        }
+        let kv: Vec<(&str, f64)> = kv.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        let inputs = Inputs {
+            tuning: vec![TuningHistory {
+                stage: "tune_c".into(),
+                controller: "tall_step".into(),
+                evaluation: vec![0, 1],
+                score: vec![128.0, 130.0],
+                best: vec![128.0, 130.0],
+                success: vec![0.99, 1.0],
+            }],
+            metrics: vec![sm("tune_c", &kv)],
+            ..Default::default()
+        };
+        let r = build(&inputs, &Options::default()).unwrap();
+        let l = lines_of(&r.markdown);
+        assert!(
+            l.contains(&"| `tune_c` | 120.50 (0.905) | 126.50 (0.965) | 127.00 (0.970) | final mean |"),
+            "{}",
+            r.markdown
+        );
     }
 }
