@@ -67,7 +67,8 @@ pub(super) fn tuning(b: &mut Builder) -> Result<(), ReportError> {
 /// the final CMA-ES mean on the same fresh validation courses, and which
 /// one the stage wrote.
 fn validation(b: &mut Builder) {
-    let picks = ["start", "best", "mean"];
+    // The stage's metric names for its three picks, and how the table calls them.
+    let picks = [("start", "start"), ("best", "best candidate"), ("mean", "final mean")];
     let mut t = MdTable::new(&["stage", "start", "best candidate", "final mean", "written"]).labels(1);
     for m in &b.inputs.metrics {
         let Some(chosen) = m.metrics.get("validation_chosen") else { continue };
@@ -75,10 +76,9 @@ fn validation(b: &mut Builder) {
             let g = |k: &str| m.metrics.get(&format!("validation_{k}_{p}")).copied();
             format!("{} ({})", fixed(g("score"), 2), fixed(g("success_fraction"), 3))
         };
-        let written = picks.get(*chosen as usize).copied().unwrap_or("?");
         let mut row = vec![format!("`{}`", m.stage)];
-        row.extend(picks.iter().map(|p| cell(p)));
-        row.push(written.replace("best", "best candidate").replace("mean", "final mean"));
+        row.extend(picks.iter().map(|(p, _)| cell(p)));
+        row.push(picks.get(*chosen as usize).map_or("?", |(_, label)| label).to_string());
         t.push(row);
     }
     if t.is_empty() {

@@ -265,20 +265,18 @@ impl<'a> LookAheads<'a> {
 
     /// Controller `g`'s trial.
     fn trial(&mut self, g: usize) -> TrialResult {
-        match (self.replayed, &mut self.logs) {
-            (Some(r), _) if g == self.ep.fsm.gait => r,
-            (_, Some(logs)) => {
-                let mut ahead = self.ep.clone();
-                ahead.switch_gait(g);
+        if let Some(r) = self.replayed.filter(|_| g == self.ep.fsm.gait) {
+            return r;
+        }
+        let mut ahead = self.ep.clone();
+        ahead.switch_gait(g);
+        match &mut self.logs {
+            Some(logs) => {
                 let (r, log) = trial_logged(&mut ahead, self.edge, self.reference, self.dc);
                 logs[g] = Some(log);
                 r
             }
-            (_, None) => {
-                let mut ahead = self.ep.clone();
-                ahead.switch_gait(g);
-                trial(&mut ahead, self.edge, self.reference, self.dc)
-            }
+            None => trial(&mut ahead, self.edge, self.reference, self.dc),
         }
     }
 

@@ -9,10 +9,9 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
-use super::dataset::Stance;
 use super::dataset::{
     descriptor, normal_touchdowns, normalised, run_with, stair_trial_pushed, start_episode, DatasetConfig, Reason,
-    Reference, START_FSM_STATE,
+    Reference, Stance, Touchdown, START_FSM_STATE,
 };
 use super::episode::Episode;
 use super::gait::{Gait, GaitSet, StateParams};
@@ -292,6 +291,24 @@ impl StairObjective {
         let (first, last) = (tds.first().unwrap(), tds.last().unwrap());
         let v = (last.body.hip().0 .0 - first.body.hip().0 .0) / (last.time_s - first.time_s);
         let off = (self.speed_band.0 - v).max(v - self.speed_band.1).max(0.0);
+        let (frac, sim) = match &self.courses {
+            Some(cs) => self.course_success(&set, cs, draw),
+            None => self.stair_set_success(&set, &tds),
+        };
+        Scored {
+            score: w.success * frac + w.flat - w.speed * off,
+            success_fraction: frac,
+            speed_mps: v,
+            flat_survived_s: self.flat_s,
+            sim_seconds: sim,
+        }
+    }
+
+    /// The stair set's success fraction for the candidate set `set`, whose
+    /// flat run gave the touchdowns `tds` (its stable-gait states and own
+    /// stances), and the simulated time, flat run included.
+    fn stair_set_success(&self, set: &Arc<GaitSet>, tds: &[Touchdown]) -> (f64, f64) {
+        let cfg = &self.cfg;
         let window: Vec<_> = tds.iter().filter(|t| t.time_s <= cfg.warmup_s + cfg.sample_s).collect();
         let mut reference = Reference { sets: vec![Vec::new(); set.gaits.len()] };
         reference.sets[self.g] = window.iter().map(|t| descriptor(&t.body, t.ground_y)).collect();
@@ -300,25 +317,6 @@ impl StairObjective {
         for k in 0..self.own_stances.min(right.len()) {
             let b = right[k * right.len() / self.own_stances].body;
             stances.push(normalised(&b));
-        }
-        if let Some(cs) = &self.courses {
-            // The candidate alone from the course start; the reference only serves the oracle.
-            let none = Reference { sets: vec![Vec::new(); set.gaits.len()] };
-            let (mut climbed, mut sim) = (0usize, self.flat_s);
-            let courses = cs.courses(draw);
-            for terrain in &courses {
-                let r = run_course(&set, &none, cfg, &cs.cfg, terrain, &cs.start, &Policy::Single(self.g));
-                climbed += r.stairs_climbed;
-                sim += r.time_s;
-            }
-            let frac = climbed as f64 / (courses.len() * cs.cfg.stairs).max(1) as f64;
-            return Scored {
-                score: w.success * frac + w.flat - w.speed * off,
-                success_fraction: frac,
-                speed_mps: v,
-                flat_survived_s: self.flat_s,
-                sim_seconds: sim,
-            };
         }
         let trials: Vec<(usize, f64, f64, f64)> = (0..stances.len())
             .flat_map(|s| {
@@ -330,18 +328,27 @@ impl StairObjective {
         let mut ok = 0;
         let mut sim = self.flat_s;
         for &(s, d, h, v) in &trials {
-            let r = stair_trial_pushed(&set, &reference, cfg, &stances[s], d, h, self.g, v);
+            let r = stair_trial_pushed(set, &reference, cfg, &stances[s], d, h, self.g, v);
             sim += r.time_s;
             ok += (r.reason == Reason::Success) as usize;
         }
-        let frac = ok as f64 / trials.len().max(1) as f64;
-        Scored {
-            score: w.success * frac + w.flat - w.speed * off,
-            success_fraction: frac,
-            speed_mps: v,
-            flat_survived_s: self.flat_s,
-            sim_seconds: sim,
+        (ok as f64 / trials.len().max(1) as f64, sim)
+    }
+
+    /// The share of the stairs of draw `draw`'s courses that the candidate
+    /// climbs alone from the course start, and the simulated time, flat run
+    /// included.
+    fn course_success(&self, set: &Arc<GaitSet>, cs: &CourseSet, draw: usize) -> (f64, f64) {
+        // The reference sets only serve the oracle.
+        let none = Reference { sets: vec![Vec::new(); set.gaits.len()] };
+        let (mut climbed, mut sim) = (0usize, self.flat_s);
+        let courses = cs.courses(draw);
+        for terrain in &courses {
+            let r = run_course(set, &none, &self.cfg, &cs.cfg, terrain, &cs.start, &Policy::Single(self.g));
+            climbed += r.stairs_climbed;
+            sim += r.time_s;
         }
+        (climbed as f64 / (courses.len() * cs.cfg.stairs).max(1) as f64, sim)
     }
 }
 
