@@ -17,7 +17,7 @@
 //! `GP_OFFSETS=1` adds `rl_train`'s per-episode offsets (`GP_OFFSETS=2`: twice their sd); `GP_ABS=1` scores
 //! −|θ_roll − θ_d| instead of the squared error (stepping).
 
-use gaitlab::rl::controller::Policy;
+use gaitlab::rl::controller::{Memory, Policy};
 use gaitlab::rl::task::Task;
 use gaitlab::stages::rl_train::{model_env, RlTrainParams};
 use rand::{Rng, SeedableRng};
@@ -51,16 +51,17 @@ fn main() {
     let abs = std::env::var("GP_ABS").is_ok();
     let all = task.state_names();
     // (mean return, episodes that left the data box)
-    let score = |f: &dyn Fn(&[f64]) -> f64| {
+    let score = |f: &dyn Fn(&[f64], &mut Memory) -> f64| {
         let (mut total, mut exits) = (0.0, 0);
         for e in 0..400u64 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(e * 7919 + 1);
             let mut x = d.starts[rng.random_range(0..d.starts.len())].clone();
             let off = env.draw_offsets(&mut rng);
+            let mut memory = Memory::default();
             for _ in 0..40 {
                 let full: Vec<f64> =
                     all.iter().map(|n| names.iter().position(|m| m == n).map_or(0.0, |i| x[i])).collect();
-                let (xn, r, done) = env.step_in_episode(&x, f(&full), &off, &mut rng);
+                let (xn, r, done) = env.step_in_episode(&x, f(&full, &mut memory), &off, &mut rng);
                 total += if abs && !done { -(-r).max(0.0).sqrt() } else { r };
                 if done {
                     exits += 1;
@@ -92,7 +93,7 @@ fn main() {
     }
     for p in std::env::var("GP_POLICIES").unwrap_or_default().split(',').filter(|s| !s.is_empty()) {
         let pol: Policy = serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
-        let (ret, exits) = score(&|x| pol.mean_action(x));
+        let (ret, exits) = score(&|x, m| pol.act(x, m));
         println!("{p}: return {ret:.6}, {exits} exits");
     }
     match task {
@@ -100,7 +101,7 @@ fn main() {
             let theta_d = gaitlab::sim::stepping::SteppingConfig::default().theta_d;
             for u0 in [-0.045, -0.0375, -0.03] {
                 for k in [-2.0, -1.5, -1.0, -0.75, -0.5, 0.0, 0.5] {
-                    let (ret, exits) = score(&|x| (u0 + k * (x[0] - theta_d)).clamp(t_lo, t_hi));
+                    let (ret, exits) = score(&|x, _| (u0 + k * (x[0] - theta_d)).clamp(t_lo, t_hi));
                     println!("u = {u0} + {k} (θ_roll − θ_d): return {ret:.6}, {exits} exits");
                 }
             }
@@ -110,7 +111,7 @@ fn main() {
             let v_ref = d.starts.iter().map(|s| s[iv]).sum::<f64>() / d.starts.len() as f64;
             for u0 in [0.16, 0.18, 0.2] {
                 for k in [0.0, 0.5, 1.0] {
-                    let (ret, exits) = score(&|x| (u0 + k * (x[2] - v_ref)).clamp(t_lo, t_hi));
+                    let (ret, exits) = score(&|x, _| (u0 + k * (x[2] - v_ref)).clamp(t_lo, t_hi));
                     println!("u = {u0} + {k} (v − {v_ref:.3}): return {ret:.6}, {exits} exits");
                 }
             }

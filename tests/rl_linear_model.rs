@@ -26,7 +26,7 @@ fn actor_critic_learns_the_closed_form_action_on_a_linear_model() {
     let mut theta = (-4.0f64).to_radians();
     let mut errs = vec![];
     for k in 0..40 {
-        let u = policy.mean_action(&[theta, 0.0]);
+        let u = policy.act(&[theta, 0.0], &mut gaitlab::rl::controller::Memory::default());
         theta = a * theta + b * u + c;
         if k >= 9 {
             errs.push((theta - theta_d).to_degrees().abs());
@@ -34,7 +34,7 @@ fn actor_critic_learns_the_closed_form_action_on_a_linear_model() {
     }
     let mean_err = errs.iter().sum::<f64>() / errs.len() as f64;
     let u_star = (theta_d - a * theta_d - c) / b;
-    let u_fixed = policy.mean_action(&[theta_d, 0.0]);
+    let u_fixed = policy.act(&[theta_d, 0.0], &mut gaitlab::rl::controller::Memory::default());
     eprintln!("mean error {mean_err}°, u(θ_d) {u_fixed}, optimum {u_star}, returns {first} → {last}");
     assert!(mean_err < 0.1, "mean |θ − θ_d| = {mean_err}° (u at θ_d {u_fixed}, optimum {u_star})");
     assert!((u_fixed - u_star).abs() < 0.005, "u at θ_d {u_fixed}, optimum {u_star}");

@@ -18,12 +18,19 @@
 //!    of the action range (a larger gain saturates the action inside the
 //!    box; without the bound two stepping runs on tuning seeds drove gains
 //!    to ±3–7 and diverged).
+//! 7. Optionally (`integral`, not in the seed; stepping only) the actor has
+//!    memory: one more linear feature, the running sum of the roll error
+//!    over the episode so far ([`Integral`]), with its own learned gain. A
+//!    law on the section state alone can only partly cancel a disturbance
+//!    that lasts a whole episode (trunk mass, friction); a gain on the sum
+//!    of the error cancels it, as the integral term of a PI law does.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use super::controller::Memory;
 use super::ngnet::{dot, NgNet};
 use super::policy::GaussianPolicy;
 use super::task::{ModelEnv, Task};
@@ -54,6 +61,9 @@ pub struct AcParams {
     /// The actor's mean gets a linear term in the state (see [`GaussianPolicy`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub linear: bool,
+    /// The actor's mean gets a gain on the running error sum ([`Integral`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub integral: bool,
 }
 
 impl AcParams {
@@ -79,7 +89,46 @@ impl AcParams {
             average_last: task.default_average_last(),
             start_u: None,
             linear: false,
+            integral: false,
         }
+    }
+}
+
+/// The actor's memory: the sum over the episode's sections so far of one
+/// state's error from a reference, as a linear feature (sum / `unit`). The
+/// sum is held within ±`limit` × `unit` (anti-windup: a sum that grew
+/// while the action sat at its clamp would otherwise take as long to
+/// unwind).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Integral {
+    /// Index of the state in the policy's state.
+    pub state: usize,
+    pub reference: f64,
+    pub unit: f64,
+    pub limit: f64,
+}
+
+impl Integral {
+    /// Stepping: θ_roll − θ_d in units of 1° × section, held within ±20
+    /// (a steady 0.5° error for 40 sections). Walking has no state target
+    /// to integrate: `None`.
+    pub fn for_task(task: Task, state_names: &[String]) -> Option<Self> {
+        match task {
+            Task::Stepping => state_names.iter().position(|s| s == "roll_rad").map(|state| Self {
+                state,
+                reference: crate::sim::stepping::SteppingConfig::default().theta_d,
+                unit: 1f64.to_radians(),
+                limit: 20.0,
+            }),
+            Task::Walking => None,
+        }
+    }
+
+    /// Adds x's error to the running sum and returns the feature.
+    pub fn feature(&self, sum: &mut f64, x: &[f64]) -> f64 {
+        let bound = self.limit * self.unit;
+        *sum = (*sum + x[self.state] - self.reference).clamp(-bound, bound);
+        *sum / self.unit
     }
 }
 
@@ -96,6 +145,9 @@ pub struct PolicyFile {
     /// Action clamp (rad).
     pub u_range: (f64, f64),
     pub params: AcParams,
+    /// The actor's memory; with it the last gain of `policy.w_lin` is on its feature.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integral: Option<Integral>,
 }
 
 impl PolicyFile {
@@ -105,10 +157,18 @@ impl PolicyFile {
         self.state_names.iter().map(|n| all.iter().position(|a| a == n).map_or(0.0, |i| task_state[i])).collect()
     }
 
-    /// The deterministic action: clamp(μ(x)), x a full task state.
-    pub fn mean_action(&self, task_state: &[f64]) -> f64 {
+    /// Whether the actor has a linear term in the state.
+    fn has_linear(&self) -> bool {
+        self.policy.w_lin.len() > self.integral.is_some() as usize
+    }
+
+    /// The deterministic action at section k: clamp(μ(x)), x a full task
+    /// state; `memory` carries the actor's memory from section to section of
+    /// one episode (start each episode with `Memory::default()`).
+    pub fn act(&self, task_state: &[f64], memory: &mut Memory) -> f64 {
         let x = self.select(task_state);
-        let z = linear_features(&self.net, &x, !self.policy.w_lin.is_empty());
+        let i = self.integral.as_ref().map(|i| i.feature(&mut memory.error_sum, &x));
+        let z = linear_features(&self.net, &x, self.has_linear(), i);
         self.policy.mean(&self.net.basis(&x), &z).clamp(self.u_range.0, self.u_range.1)
     }
 
@@ -134,12 +194,17 @@ impl PolicyFile {
                 self.critic.len()
             )));
         }
-        let lin = self.policy.w_lin.len();
-        if lin != 0 && lin != self.net.dims() {
+        let (lin, int) = (self.policy.w_lin.len(), self.integral.is_some() as usize);
+        if lin != int && lin != self.net.dims() + int {
             return Err(RlError::Policy(format!(
-                "w_lin has {lin} gains, expected 0 or one per state dimension ({})",
+                "w_lin has {lin} gains, expected {int} or one per state dimension ({}) plus {int}",
                 self.net.dims()
             )));
+        }
+        if let Some(i) = &self.integral {
+            if i.state >= self.net.dims() || !(i.unit > 0.0 && i.limit > 0.0 && i.reference.is_finite()) {
+                return Err(RlError::Policy(format!("integral term {i:?} does not fit the policy state")));
+            }
         }
         let known = self.task.state_names();
         if let Some(bad) = self.state_names.iter().find(|s| !known.contains(s)) {
@@ -153,14 +218,13 @@ impl PolicyFile {
     }
 }
 
-/// z(x) for the actor's linear term, or an empty vector (no allocation, no
-/// work) when the actor has none: it is computed at every training step.
-fn linear_features(net: &NgNet, x: &[f64], linear: bool) -> Vec<f64> {
-    if linear {
-        net.normalised(x)
-    } else {
-        Vec::new()
-    }
+/// The features of the actor's linear term: z(x) if `linear`, then the
+/// integral feature if there is one; an empty vector (no allocation, no
+/// work) when the actor has neither: it is computed at every training step.
+fn linear_features(net: &NgNet, x: &[f64], linear: bool, integral: Option<f64>) -> Vec<f64> {
+    let mut z = if linear { net.normalised(x) } else { Vec::new() };
+    z.extend(integral);
+    z
 }
 
 /// One episode of the learning curve.
@@ -264,7 +328,14 @@ pub fn train(
         return Err(RlError::Starts(format!("ngnet has {} dimensions, the state {}", net.dims(), names.len())));
     }
     let n = net.len();
-    let dims = if p.linear { net.dims() } else { 0 };
+    let integral = match p.integral {
+        false => None,
+        true => Some(Integral::for_task(env.task(), &names).ok_or_else(|| {
+            RlError::Policy(format!("an integral term needs a state target; {} has none", env.task().name()))
+        })?),
+    };
+    let state_dims = if p.linear { net.dims() } else { 0 };
+    let dims = state_dims + integral.is_some() as usize;
     let (mut v, mut pol) = match init {
         None => {
             let mut pol = GaussianPolicy::new(n, dims, p.sigma_max);
@@ -285,21 +356,25 @@ pub fn train(
             }
             let carry = |w: &[f64]| if prev.net == net { w.to_vec() } else { net.fit(|x| prev.net.eval(w, x)) };
             // Linear gains keep their value in state units (z is rescaled to the new box);
-            // the NGnet takes up whatever of the previous mean they do not give.
-            let w_lin: Vec<f64> = match (dims, prev.policy.w_lin.is_empty()) {
+            // the integral gain keeps its value (its unit is fixed); the NGnet takes up
+            // whatever of the previous mean (at a zero error sum) they do not give.
+            let mut w_lin: Vec<f64> = match (state_dims, prev.has_linear()) {
                 (0, _) => Vec::new(),
-                (_, true) => vec![0.0; dims],
-                _ => (0..dims)
+                (_, false) => vec![0.0; state_dims],
+                _ => (0..state_dims)
                     .map(|d| prev.policy.w_lin[d] * (net.hi[d] - net.lo[d]) / (prev.net.hi[d] - prev.net.lo[d]))
                     .collect(),
             };
+            if integral.is_some() {
+                w_lin.push(if prev.integral.is_some() { *prev.policy.w_lin.last().unwrap_or(&0.0) } else { 0.0 });
+            }
             let w_mu = if prev.net == net && w_lin == prev.policy.w_lin {
                 prev.policy.w_mu.clone()
             } else {
-                let prev_z = |x: &[f64]| linear_features(&prev.net, x, !prev.policy.w_lin.is_empty());
-                net.fit(|x| {
-                    prev.policy.mean(&prev.net.basis(x), &prev_z(x)) - dot(&w_lin, &linear_features(&net, x, dims > 0))
-                })
+                let prev_z =
+                    |x: &[f64]| linear_features(&prev.net, x, prev.has_linear(), prev.integral.as_ref().map(|_| 0.0));
+                let z = |x: &[f64]| linear_features(&net, x, state_dims > 0, integral.as_ref().map(|_| 0.0));
+                net.fit(|x| prev.policy.mean(&prev.net.basis(x), &prev_z(x)) - dot(&w_lin, &z(x)))
             };
             let pol = GaussianPolicy { w_mu, w_sigma: carry(&prev.policy.w_sigma), w_lin, sigma_max: p.sigma_max };
             (carry(&prev.critic), pol)
@@ -321,11 +396,13 @@ pub fn train(
         let mut e_mu = vec![0.0; n];
         let mut e_sigma = vec![0.0; n];
         let mut e_lin = vec![0.0; dims];
+        let mut memory = Memory::default();
         let (mut ret, mut disc, mut g, mut td_sum) = (0.0, 0.0, 1.0, 0.0);
         let mut k = 0;
         let mut terminated = false;
         while k < p.sections && !max_transitions.is_some_and(|m| transitions >= m) {
-            let (b, z) = (net.basis(&x), linear_features(&net, &x, dims > 0));
+            let i = integral.as_ref().map(|i| i.feature(&mut memory.error_sum, &x));
+            let (b, z) = (net.basis(&x), linear_features(&net, &x, state_dims > 0, i));
             let (mu, sigma) = (pol.mean(&b, &z), pol.sigma(&b));
             let eps: f64 = StandardNormal.sample(&mut rng);
             let u = mu + sigma * eps;
@@ -388,8 +465,16 @@ pub fn train(
         pol.w_sigma = avg_sigma;
         pol.w_lin = avg_lin;
     }
-    let file =
-        PolicyFile { task: env.task(), state_names: names, net, policy: pol, critic: v, u_range, params: p.clone() };
+    let file = PolicyFile {
+        task: env.task(),
+        state_names: names,
+        net,
+        policy: pol,
+        critic: v,
+        u_range,
+        params: p.clone(),
+        integral,
+    };
     Ok((file, curve))
 }
 
@@ -456,6 +541,7 @@ mod tests {
             average_last: 0.2,
             start_u: None,
             linear: true,
+            integral: false,
         };
         // One NGnet centre: the NGnet alone is a constant, so any feedback is the linear term's.
         let (pol, curve) = train(&mut Scalar, NgNet::new(vec![-1.0], vec![1.0], 1), None, &p, None, |_| {}).unwrap();
@@ -474,7 +560,100 @@ mod tests {
         )
         .unwrap();
         assert!(flat.policy.w_lin.is_empty());
-        assert_eq!(flat.mean_action(&[-0.5, 0.0]), flat.mean_action(&[0.5, 0.0]));
+        let act = |x: &[f64]| flat.act(x, &mut crate::rl::controller::Memory::default());
+        assert_eq!(act(&[-0.5, 0.0]), act(&[0.5, 0.0]));
+    }
+
+    /// θ(k+1) = θ_d + d + u(k) + 0.002 ε with a persistent offset d ~ U(±2°)
+    /// per episode, r = −(θ − θ_d)², starting at θ_d: a law on θ alone can
+    /// only halve the offset's error, the running error sum learns it.
+    struct Offset {
+        d: f64,
+    }
+    impl TrainEnv for Offset {
+        fn task(&self) -> Task {
+            Task::Stepping
+        }
+        fn state_names(&self) -> Vec<String> {
+            vec!["roll_rad".into()]
+        }
+        fn u_range(&self) -> (f64, f64) {
+            (-0.2, 0.2)
+        }
+        fn reset(&mut self, _: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
+            self.d = rng.random_range(-2.0..2.0f64).to_radians();
+            vec![crate::sim::stepping::SteppingConfig::default().theta_d]
+        }
+        fn step(&mut self, _: &[f64], u: f64, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64, bool) {
+            let eps: f64 = StandardNormal.sample(rng);
+            let e = self.d + u.clamp(-0.2, 0.2) + 0.002 * eps;
+            (vec![crate::sim::stepping::SteppingConfig::default().theta_d + e], -e * e, false)
+        }
+    }
+
+    #[test]
+    fn the_integral_term_learns_to_cancel_a_persistent_offset() {
+        let p = AcParams {
+            gamma: 0.5,
+            alpha: 0.2,
+            beta: 0.002,
+            sigma_max: 0.01,
+            episodes: 3000,
+            sections: 20,
+            grid: 1,
+            seed: 3,
+            average_last: 0.2,
+            start_u: None,
+            linear: false,
+            integral: true,
+        };
+        let theta_d = crate::sim::stepping::SteppingConfig::default().theta_d;
+        let net = || NgNet::new(vec![theta_d - 0.05], vec![theta_d + 0.05], 1);
+        let (pol, curve) = train(&mut Offset { d: 0.0 }, net(), None, &p, None, |_| {}).unwrap();
+        let i = pol.integral.clone().expect("an integral term");
+        assert_eq!((i.state, i.reference), (0, theta_d));
+        // Dead-beat: u(0) = −e(0) is a gain of −1 rad per rad, −1° per unit of the feature.
+        let gain = pol.policy.w_lin[0] / 1f64.to_radians();
+        assert!((-1.3..=-0.6).contains(&gain), "integral gain {gain} rad/rad, dead-beat −1");
+        // The same learner without memory keeps most of the offsets' error.
+        let ret = |c: &[EpisodeStat]| c.iter().map(|e| e.ret).sum::<f64>() / c.len() as f64;
+        let (_, flat) =
+            train(&mut Offset { d: 0.0 }, net(), None, &AcParams { integral: false, ..p.clone() }, None, |_| {})
+                .unwrap();
+        let (with, without) = (ret(&curve[2900..]), ret(&flat[2900..]));
+        assert!(with > 0.3 * without, "return with the integral {with}, without {without}");
+        // On the simulator side the same policy cancels an offset: fed θ_d + 1° for ever,
+        // its action walks to about −1°.
+        let mut m = crate::rl::controller::Memory::default();
+        let mut u = 0.0;
+        let mut theta = theta_d + 1f64.to_radians();
+        for _ in 0..20 {
+            u = pol.act(&[theta, 0.0], &mut m);
+            theta = theta_d + 1f64.to_radians() + u;
+        }
+        assert!((theta - theta_d).abs() < 0.2f64.to_radians(), "error left {}°", (theta - theta_d).to_degrees());
+        assert!(u < -0.8f64.to_radians(), "{u}");
+        // Walking has no state target to integrate.
+        struct Walk;
+        impl TrainEnv for Walk {
+            fn task(&self) -> Task {
+                Task::Walking
+            }
+            fn state_names(&self) -> Vec<String> {
+                vec!["velocity_m_s".into()]
+            }
+            fn u_range(&self) -> (f64, f64) {
+                (0.0, 0.2)
+            }
+            fn reset(&mut self, _: usize, _: &mut ChaCha8Rng) -> Vec<f64> {
+                vec![0.0]
+            }
+            fn step(&mut self, x: &[f64], _: f64, _: &mut ChaCha8Rng) -> (Vec<f64>, f64, bool) {
+                (x.to_vec(), 0.0, false)
+            }
+        }
+        let err = train(&mut Walk, NgNet::new(vec![0.0], vec![1.0], 1), None, &p, None, |_| {}).unwrap_err();
+        assert!(err.to_string().contains("walking has none"), "{err}");
     }
 
     #[test]
@@ -488,6 +667,7 @@ mod tests {
             critic: vec![0.0; prev_net.len()],
             u_range: (-0.15, 0.05),
             params: AcParams { linear: true, ..AcParams::for_task(Task::Stepping) },
+            integral: None,
         };
         prev.policy.w_mu.iter_mut().enumerate().for_each(|(i, w)| *w = -0.09 + 0.002 * i as f64);
         prev.policy.w_lin = vec![0.02, -0.01];

@@ -12,7 +12,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::controller::Policy;
+use super::controller::{Memory, Policy};
 use super::disturbance::{Disturbance, Episode};
 use super::task::{SimStep, Task};
 use crate::seed::derive_seed;
@@ -59,6 +59,7 @@ pub fn run_rollouts(
             let mut sim = Episode::new(task, derive_seed(base_seed, &format!("rollout/{r}/sim")), disturbance);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(derive_seed(base_seed, &format!("rollout/{r}/noise")));
             let (lo, hi) = task.explore_range();
+            let mut memory = Memory::default();
             let mut out = Vec::with_capacity(sections);
             for k in 0..sections {
                 if sim.done() {
@@ -70,7 +71,7 @@ pub fn run_rollouts(
                     lo + (hi - lo) * rng.random::<f64>()
                 } else {
                     let e: f64 = StandardNormal.sample(&mut rng);
-                    policy.map_or(0.0, |p| p.mean_action(&x)) + noise_std * e
+                    policy.map_or(0.0, |p| p.act(&x, &mut memory)) + noise_std * e
                 };
                 let step = sim.step(u);
                 let fell = step.fell;
@@ -111,7 +112,7 @@ pub fn evaluate(
 ) -> Vec<EvalRun> {
     evaluate_with(
         task,
-        &|x: &[f64]| policy.map_or(0.0, |p| p.mean_action(x)),
+        &|x: &[f64], memory: &mut Memory| policy.map_or(0.0, |p| p.act(x, memory)),
         episodes,
         sections,
         disturbance,
@@ -119,10 +120,11 @@ pub fn evaluate(
     )
 }
 
-/// [`evaluate`] for any deterministic action rule (grid searches use it).
+/// [`evaluate`] for any deterministic action rule (grid searches use it);
+/// the rule gets the measured state and the episode's memory.
 pub fn evaluate_with(
     task: Task,
-    action: &(dyn Fn(&[f64]) -> f64 + Sync),
+    action: &(dyn Fn(&[f64], &mut Memory) -> f64 + Sync),
     episodes: usize,
     sections: usize,
     disturbance: &Disturbance,
@@ -135,8 +137,9 @@ pub fn evaluate_with(
             let mut values = Vec::with_capacity(sections);
             let mut actions = Vec::with_capacity(sections);
             let (mut fell, mut missed) = (false, 0);
+            let mut memory = Memory::default();
             for _ in 0..sections {
-                let u = action(sim.observe());
+                let u = action(sim.observe(), &mut memory);
                 let st = sim.step(u);
                 if st.fell {
                     fell = true;

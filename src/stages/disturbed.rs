@@ -83,6 +83,8 @@ pub enum PolicyKind {
     BestConstant,
     /// A hand-designed linear feedback law (`policy_search`).
     Feedback,
+    /// That law plus an integral term on the roll error (`policy_search`, stepping).
+    PiFeedback,
     /// Actor-critic on the simulator with the GP learner's budget (`model_free_train`).
     ModelFree,
     /// Actor-critic on the simulator with 10× the GP learner's budget.
@@ -98,6 +100,7 @@ impl PolicyKind {
             PolicyKind::Nominal => "nominal",
             PolicyKind::BestConstant => "best_constant",
             PolicyKind::Feedback => "feedback",
+            PolicyKind::PiFeedback => "pi_feedback",
             PolicyKind::ModelFree => "model_free",
             PolicyKind::ModelFree10x => "model_free_10x",
             PolicyKind::GpModel => "gp_model",

@@ -32,7 +32,7 @@ crate::stage_params! {
         ..disturbance: DisturbanceParams;
         /// Task: `stepping` or `walking`.
         task: Task, unit "";
-        /// What is evaluated: `nominal` (no policy input), `best_constant`, `feedback` (from policy_search), `model_free`, `model_free_10x` (model_free_train) or `gp_model` (rl_train).
+        /// What is evaluated: `nominal` (no policy input), `best_constant`, `feedback`, `pi_feedback` (from policy_search), `model_free`, `model_free_10x` (model_free_train) or `gp_model` (rl_train).
         policy_kind: PolicyKind = PolicyKind::Nominal, unit "";
         /// Learning iteration this evaluates (0 for baselines); copied to the metrics.
         iteration: u32 = 0, unit "";

@@ -26,6 +26,12 @@
 //!   searched again on this stage's episodes) plus `u0_offsets`; gains
 //!   from the small grids `gains_<state>`. Searched by default on the
 //!   `tuning` episodes, disjoint from the evaluation.
+//! - `pi_feedback` (stepping): the same law plus an integral term,
+//!   u += k_I Σ_{j ≤ k} (θ_roll(j) − θ_d), gains from the grids `gains_1`
+//!   and `gains_integral`. It is the hand-made baseline for learners with
+//!   memory (`rl_train` with `integral`): a law on the section state
+//!   alone can only partly cancel disturbances that last a whole episode
+//!   (trunk mass, friction), the sum of the error cancels them.
 //!
 //! Both write a policy JSON (sim_transitions 0: hand-made) and the table of
 //! every candidate's score; the metric `search_transitions` counts the
@@ -38,7 +44,7 @@ use super::policy_eval::{check_episode_set, episode_set_seed, per_episode};
 use super::stepping_rollouts::write_policy;
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
-use crate::rl::controller::{Controller, Policy};
+use crate::rl::controller::{Controller, Memory, Policy};
 use crate::rl::disturbance::Disturbance;
 use crate::rl::rollout::evaluate_with;
 use crate::rl::task::Task;
@@ -71,6 +77,8 @@ crate::stage_params! {
         gains_2: Option<Vec<f64>> = None, unit "rad/unit";
         /// feedback gains on the third state column (walking velocity).
         gains_3: Option<Vec<f64>> = None, unit "rad/unit";
+        /// pi_feedback: gains on the running sum of the first state column's error (default −0.05, −0.1, −0.2, −0.4).
+        gains_integral: Option<Vec<f64>> = None, unit "rad/(unit·section)";
     }
 }
 
@@ -83,6 +91,18 @@ fn default_grids(task: Task) -> (Vec<f64>, Vec<Vec<f64>>) {
         // 10 episodes fell), so the one-section response has the other sign.
         Task::Stepping => (vec![0.0], vec![vec![-1.0, -0.5, 0.0, 0.5, 1.0, 2.0], vec![0.0]]),
         Task::Walking => (vec![0.0, 0.02], vec![vec![-0.5, 0.0], vec![0.0], vec![-0.5, 0.0, 0.5]]),
+    }
+}
+
+/// Default integral-gain grid of `pi_feedback` (stepping); a P law has only 0.
+/// Chosen before any PI result was seen, around the probe of a PI law on
+/// 20 episodes of another seed (k_roll −0.5, k_I −0.2: 0.063° against
+/// 0.169° for the best P law).
+fn default_integral_gains(kind: PolicyKind) -> Vec<f64> {
+    if kind == PolicyKind::PiFeedback {
+        vec![-0.05, -0.1, -0.2, -0.4]
+    } else {
+        vec![0.0]
     }
 }
 
@@ -123,24 +143,24 @@ struct Search<'a> {
     p: &'a PolicySearchParams,
     d: Disturbance,
     base_seed: u64,
-    /// (u0, gains, score) of every candidate, in the order tried.
-    tried: Vec<(f64, Vec<f64>, Score)>,
+    /// (u0, gains, integral gain, score) of every candidate, in the order tried.
+    tried: Vec<(f64, Vec<f64>, f64, Score)>,
     /// Simulator transitions the search has run (a fall ends an episode).
     transitions: u64,
 }
 
 impl Search<'_> {
-    fn score(&mut self, u0: f64, x_ref: &[f64], gains: &[f64]) -> Score {
-        let (lo, hi) = self.task.u_range();
-        let rule = |x: &[f64]| {
-            let du: f64 = gains.iter().zip(x_ref).zip(x).map(|((g, r), v)| g * (v - r)).sum();
-            (u0 + du).clamp(lo, hi)
+    fn score(&mut self, u0: f64, x_ref: &[f64], gains: &[f64], ki: f64) -> Score {
+        let law = Policy {
+            sim_transitions: 0,
+            controller: Controller::Linear { task: self.task, u0, x_ref: x_ref.to_vec(), gains: gains.to_vec(), ki },
         };
+        let rule = |x: &[f64], memory: &mut Memory| law.act(x, memory);
         let runs = evaluate_with(self.task, &rule, self.p.episodes, self.p.sections, &self.d, self.base_seed);
         self.transitions += runs.iter().map(|r| r.actions.len() as u64 + u64::from(r.fell)).sum::<u64>();
         let per = per_episode(self.task, &runs, self.p.from, self.p.sections);
         let s = Score { metric: crate::report::stats::mean_std(&per).0, falls: runs.iter().filter(|r| r.fell).count() };
-        self.tried.push((u0, gains.to_vec(), s));
+        self.tried.push((u0, gains.to_vec(), ki, s));
         s
     }
 
@@ -155,7 +175,7 @@ impl Search<'_> {
         };
         let mut best: Option<(f64, Score)> = None;
         for u in grid(lo, hi, self.p.u_step) {
-            let s = self.score(u, &zero, &zero);
+            let s = self.score(u, &zero, &zero, 0.0);
             if best.is_none_or(|(_, b)| better(self.task, s, b)) {
                 best = Some((u, s));
             }
@@ -163,10 +183,10 @@ impl Search<'_> {
         let (u_c, _) = best.expect("the grid has at least one value");
         let fine = self.p.u_step / 4.0;
         for u in grid((u_c - self.p.u_step).max(lo), (u_c + self.p.u_step).min(hi), fine) {
-            if self.tried.iter().any(|(v, _, _)| (v - u).abs() < 1e-12) {
+            if self.tried.iter().any(|(v, ..)| (v - u).abs() < 1e-12) {
                 continue;
             }
-            let s = self.score(u, &zero, &zero);
+            let s = self.score(u, &zero, &zero, 0.0);
             if better(self.task, s, best.unwrap().1) {
                 best = Some((u, s));
             }
@@ -179,8 +199,8 @@ pub struct PolicySearch;
 
 impl Stage for PolicySearch {
     const KIND: &'static str = "policy_search";
-    const VERSION: u32 = 4;
-    const DOC: &'static str = "hand-made baselines by grid search on the simulator: the best constant action, or a linear feedback law on the section state";
+    const VERSION: u32 = 5;
+    const DOC: &'static str = "hand-made baselines by grid search on the simulator: the best constant action, a linear feedback law on the section state, or that law with an integral term";
     type Params = PolicySearchParams;
     fn inputs() -> Vec<InputDecl> {
         vec![InputDecl::optional(
@@ -194,7 +214,7 @@ impl Stage for PolicySearch {
             OutputDecl::dataset(
                 "grid",
                 "grid.parquet",
-                "every candidate: u0_rad, gain_1..gain_d, metric, falls (in the order tried)",
+                "every candidate: u0_rad, gain_1..gain_d, gain_integral, metric, falls (in the order tried)",
             ),
         ]
     }
@@ -204,11 +224,20 @@ impl Stage for PolicySearch {
         if let Some(set) = &p.episode_set {
             check_episode_set(set)?;
         }
-        if !matches!(p.policy_kind, PolicyKind::BestConstant | PolicyKind::Feedback) {
+        if !matches!(p.policy_kind, PolicyKind::BestConstant | PolicyKind::Feedback | PolicyKind::PiFeedback) {
             return err(
                 "policy_kind",
-                format!("policy_search makes `best_constant` or `feedback`, not `{}`", p.policy_kind.name()),
+                format!(
+                    "policy_search makes `best_constant`, `feedback` or `pi_feedback`, not `{}`",
+                    p.policy_kind.name()
+                ),
             );
+        }
+        if p.policy_kind == PolicyKind::PiFeedback && p.task == Task::Walking {
+            return err("policy_kind", "pi_feedback integrates the roll error: stepping only".into());
+        }
+        if p.gains_integral.is_some() && p.policy_kind != PolicyKind::PiFeedback {
+            return err("gains_integral", "gains_integral is for policy_kind = `pi_feedback`".into());
         }
         if p.episodes == 0 || p.from == 0 || p.from > p.sections {
             return err("episodes", "episodes ≥ 1 and 1 ≤ from ≤ sections".into());
@@ -241,11 +270,11 @@ impl Stage for PolicySearch {
             None => None,
         };
         if given.is_some() && p.policy_kind == PolicyKind::BestConstant {
-            anyhow::bail!("input `constant` is for policy_kind = `feedback`");
+            anyhow::bail!("input `constant` is for policy_kind = `feedback` or `pi_feedback`");
         }
         let (u_best, s_best) = match given {
             // scored once on this search's episodes, for the reference state and the metrics
-            Some(u) => (u, search.score(u, &vec![0.0; dims], &vec![0.0; dims])),
+            Some(u) => (u, search.score(u, &vec![0.0; dims], &vec![0.0; dims], 0.0)),
             None => search.best_constant(),
         };
         let mut metrics = Metrics::from([
@@ -258,6 +287,7 @@ impl Stage for PolicySearch {
         } else {
             let (offsets, default_gains) = default_grids(task);
             let offsets = p.u0_offsets.clone().unwrap_or(offsets);
+            let kis = p.gains_integral.clone().unwrap_or_else(|| default_integral_gains(p.policy_kind));
             let gains: Vec<Vec<f64>> = [&p.gains_1, &p.gains_2, &p.gains_3]
                 .iter()
                 .take(dims)
@@ -287,27 +317,32 @@ impl Stage for PolicySearch {
             for g in &gains {
                 combos = combos.iter().flat_map(|c| g.iter().map(move |v| [c.clone(), vec![*v]].concat())).collect();
             }
-            let pb = ctx.progress((offsets.len() * combos.len()) as u64, "candidates");
-            let mut best: Option<(f64, Vec<f64>, Score)> = None;
+            let pb = ctx.progress((offsets.len() * combos.len() * kis.len()) as u64, "candidates");
+            let mut best: Option<(f64, Vec<f64>, f64, Score)> = None;
             for off in &offsets {
                 for k in &combos {
-                    let u0 = u_best + off;
-                    let s = search.score(u0, &x_ref, k);
-                    if best.as_ref().is_none_or(|b| better(task, s, b.2)) {
-                        best = Some((u0, k.clone(), s));
+                    for &ki in &kis {
+                        let u0 = u_best + off;
+                        let s = search.score(u0, &x_ref, k, ki);
+                        if best.as_ref().is_none_or(|b| better(task, s, b.3)) {
+                            best = Some((u0, k.clone(), ki, s));
+                        }
+                        pb.inc(1);
                     }
-                    pb.inc(1);
                 }
             }
             pb.finish_and_clear();
-            let (u0, k, s) = best.context("the feedback grid is empty")?;
+            let (u0, k, ki, s) = best.context("the feedback grid is empty")?;
             metrics.insert("feedback_u0_rad".into(), u0);
             for (i, g) in k.iter().enumerate() {
                 metrics.insert(format!("feedback_gain_{}", i + 1), *g);
             }
+            if p.policy_kind == PolicyKind::PiFeedback {
+                metrics.insert("feedback_gain_integral".into(), ki);
+            }
             metrics.insert("feedback_metric".into(), s.metric);
             metrics.insert("feedback_falls".into(), s.falls as f64);
-            Controller::Linear { task, u0, x_ref, gains: k }
+            Controller::Linear { task, u0, x_ref, gains: k, ki }
         };
         write_policy(ctx, &Policy { sim_transitions: 0, controller })?;
         let mut t = Table::new().f64("u0_rad", "rad", search.tried.iter().map(|c| c.0).collect());
@@ -315,8 +350,9 @@ impl Stage for PolicySearch {
             t = t.f64(&format!("gain_{}", i + 1), "rad/unit", search.tried.iter().map(|c| c.1[i]).collect());
         }
         let t = t
-            .f64(super::policy_eval::metric_name(task), "", search.tried.iter().map(|c| c.2.metric).collect())
-            .i64("falls", "", search.tried.iter().map(|c| c.2.falls as i64).collect());
+            .f64("gain_integral", "rad/(unit·section)", search.tried.iter().map(|c| c.2).collect())
+            .f64(super::policy_eval::metric_name(task), "", search.tried.iter().map(|c| c.3.metric).collect())
+            .i64("falls", "", search.tried.iter().map(|c| c.3.falls as i64).collect());
         data::write_parquet(ctx.output("grid")?, &t, &ctx.file_meta()).context("writing the search grid")?;
         metrics.insert("candidates".into(), search.tried.len() as f64);
         // The policy itself records 0 (hand-made), but finding it ran the simulator this much.

@@ -230,6 +230,7 @@ pub(crate) mod tests {
                 net,
                 u_range: (0.0, 0.18),
                 params: AcParams::for_task(Task::Walking),
+                integral: None,
             }),
         };
         let dir = tempfile::tempdir().unwrap();

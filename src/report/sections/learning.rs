@@ -35,13 +35,15 @@ struct Eval {
 }
 
 /// Hand-made baselines first, then the learners, in the study's order.
-const KINDS: [&str; 6] = ["nominal", "best_constant", "feedback", "gp_model", "model_free", "model_free_10x"];
+const KINDS: [&str; 7] =
+    ["nominal", "best_constant", "feedback", "pi_feedback", "gp_model", "model_free", "model_free_10x"];
 
 fn kind_label(kind: &str) -> &str {
     match kind {
         "nominal" => "nominal pattern",
         "best_constant" => "best constant action",
         "feedback" => "hand-made linear feedback",
+        "pi_feedback" => "hand-made PI feedback (integral of the roll error)",
         "gp_model" => "actor-critic on the GP model",
         "model_free" => "model-free actor-critic (same budget)",
         "model_free_10x" => "model-free actor-critic (10× budget)",
@@ -175,6 +177,24 @@ fn targets(task: Task, dist: &BTreeMap<Key, Group>) -> Vec<String> {
                     f.lo(),
                     f.hi(),
                     verdict(below)
+                ));
+            }
+            // Not a target of the study: the stronger baseline for a learner with memory.
+            if let Some(f) = find("pi_feedback", 0) {
+                let below = gp.iter().all(|(_, g)| g.hi() < f.lo());
+                let not_above = gp.iter().all(|(_, g)| g.lo() <= f.hi());
+                out.push(format!(
+                    "Beside the targets, against the hand-made PI feedback ({:.3}° [{:.3}, {:.3}]; the baseline for a learner with memory): {}.",
+                    f.mean,
+                    f.lo(),
+                    f.hi(),
+                    if below {
+                        "below it at every iteration, intervals apart"
+                    } else if not_above {
+                        "not separated from it at some iteration"
+                    } else {
+                        "above it at some iteration, intervals apart"
+                    }
                 ));
             }
             if let Some(g3) = last_it("gp_model").and_then(|i| find("gp_model", i)) {
@@ -350,7 +370,7 @@ fn study(b: &mut Builder<'_>, task: Task) -> Result<(), ReportError> {
         );
     }
     if !series.is_empty() {
-        let hlines = ["best_constant", "feedback", "nominal"]
+        let hlines = ["best_constant", "feedback", "pi_feedback", "nominal"]
             .iter()
             .filter_map(|k| dist.iter().find(|(key, _)| key.1 == *k).map(|(_, g)| (g.mean, kind_label(k).to_string())))
             .collect();
@@ -540,6 +560,7 @@ mod tests {
         let mut metrics = vec![
             eval("const", "best_constant", 0.0, true, 0.30, 0.02, 0.0, 0.0),
             eval("fb", "feedback", 0.0, true, 0.25, 0.02, 0.0, 0.0),
+            eval("pi", "pi_feedback", 0.0, true, 0.06, 0.01, 0.0, 0.0),
             eval("nom", "nominal", 0.0, false, 1.29, 0.001, 0.0, 0.0),
         ];
         // three learner seeds at iteration 1: 0.10, 0.12, 0.14 → mean 0.12, t(2) interval ± 4.3027·0.02/√3
@@ -574,6 +595,13 @@ mod tests {
             r.markdown
         );
         assert!(r.markdown.contains("below the hand-made feedback (0.250° [0.230, 0.270]), intervals apart: **met**"));
+        // the PI law is a row of its own, and the learner (0.12) is above it
+        assert!(
+            l.contains(&"| hand-made PI feedback (integral of the roll error) | 0 | 0 | 0.060 [0.050, 0.070] | 20 episodes | 0 / 20 | — |"),
+            "{}",
+            r.markdown
+        );
+        assert!(r.markdown.contains("PI feedback (0.060° [0.050, 0.070]; the baseline for a learner with memory): above it at some iteration, intervals apart."), "{}", r.markdown);
         assert!(
             r.markdown.contains(
                 "model-free learning's best result (0.420 after 2000 simulator transitions, 0 falls in 60 episodes) with ≤ 1/10 of them and no more falls: **met**"
