@@ -61,9 +61,10 @@ pub struct AcParams {
     /// The actor's mean gets a linear term in the state (see [`GaussianPolicy`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub linear: bool,
-    /// The actor's mean gets a gain on the running error sum ([`Integral`]).
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub integral: bool,
+    /// The actor's mean gets a gain on the running error sum ([`Integral`]),
+    /// in units of this many degrees × section.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integral: Option<f64>,
 }
 
 impl AcParams {
@@ -89,7 +90,7 @@ impl AcParams {
             average_last: task.default_average_last(),
             start_u: None,
             linear: false,
-            integral: false,
+            integral: None,
         }
     }
 }
@@ -109,16 +110,17 @@ pub struct Integral {
 }
 
 impl Integral {
-    /// Stepping: θ_roll − θ_d in units of 1° × section, held within ±20
-    /// (a steady 0.5° error for 40 sections). Walking has no state target
-    /// to integrate: `None`.
-    pub fn for_task(task: Task, state_names: &[String]) -> Option<Self> {
+    /// Stepping: θ_roll − θ_d in units of `unit_deg` degrees × section,
+    /// the sum held within ±20° × section (a steady 0.5° error for 40
+    /// sections). The unit sets the feature's scale and so the step size of
+    /// its gain. Walking has no state target to integrate: `None`.
+    pub fn for_task(task: Task, state_names: &[String], unit_deg: f64) -> Option<Self> {
         match task {
             Task::Stepping => state_names.iter().position(|s| s == "roll_rad").map(|state| Self {
                 state,
                 reference: crate::sim::stepping::SteppingConfig::default().theta_d,
-                unit: 1f64.to_radians(),
-                limit: 20.0,
+                unit: unit_deg.to_radians(),
+                limit: 20.0 / unit_deg,
             }),
             Task::Walking => None,
         }
@@ -329,8 +331,8 @@ pub fn train(
     }
     let n = net.len();
     let integral = match p.integral {
-        false => None,
-        true => Some(Integral::for_task(env.task(), &names).ok_or_else(|| {
+        None => None,
+        Some(unit_deg) => Some(Integral::for_task(env.task(), &names, unit_deg).ok_or_else(|| {
             RlError::Policy(format!("an integral term needs a state target; {} has none", env.task().name()))
         })?),
     };
@@ -541,7 +543,7 @@ mod tests {
             average_last: 0.2,
             start_u: None,
             linear: true,
-            integral: false,
+            integral: None,
         };
         // One NGnet centre: the NGnet alone is a constant, so any feedback is the linear term's.
         let (pol, curve) = train(&mut Scalar, NgNet::new(vec![-1.0], vec![1.0], 1), None, &p, None, |_| {}).unwrap();
@@ -605,7 +607,7 @@ mod tests {
             average_last: 0.2,
             start_u: None,
             linear: false,
-            integral: true,
+            integral: Some(1.0),
         };
         let theta_d = crate::sim::stepping::SteppingConfig::default().theta_d;
         let net = || NgNet::new(vec![theta_d - 0.05], vec![theta_d + 0.05], 1);
@@ -618,7 +620,7 @@ mod tests {
         // The same learner without memory keeps most of the offsets' error.
         let ret = |c: &[EpisodeStat]| c.iter().map(|e| e.ret).sum::<f64>() / c.len() as f64;
         let (_, flat) =
-            train(&mut Offset { d: 0.0 }, net(), None, &AcParams { integral: false, ..p.clone() }, None, |_| {})
+            train(&mut Offset { d: 0.0 }, net(), None, &AcParams { integral: None, ..p.clone() }, None, |_| {})
                 .unwrap();
         let (with, without) = (ret(&curve[2900..]), ret(&flat[2900..]));
         assert!(with > 0.3 * without, "return with the integral {with}, without {without}");

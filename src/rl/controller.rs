@@ -110,18 +110,17 @@ impl Policy {
 mod tests {
     use super::*;
 
+    /// A hand-made stepping law (θ_roll, phase).
+    fn stepping_law(u0: f64, x_ref: [f64; 2], gains: [f64; 2], ki: f64) -> Policy {
+        Policy {
+            sim_transitions: 0,
+            controller: Controller::Linear { task: Task::Stepping, u0, x_ref: x_ref.into(), gains: gains.into(), ki },
+        }
+    }
+
     #[test]
     fn linear_law_and_constant_are_clamped_to_the_task_range() {
-        let lin = Policy {
-            sim_transitions: 0,
-            controller: Controller::Linear {
-                task: Task::Stepping,
-                u0: -0.09,
-                x_ref: vec![-0.096, 0.0],
-                gains: vec![-2.0, 0.0],
-                ki: 0.0,
-            },
-        };
+        let lin = stepping_law(-0.09, [-0.096, 0.0], [-2.0, 0.0], 0.0);
         let act = |p: &Policy, x: &[f64]| p.act(x, &mut Memory::default());
         assert!((act(&lin, &[-0.096, 0.3]) + 0.09).abs() < 1e-15);
         assert!((act(&lin, &[-0.086, 0.0]) - (-0.09 - 0.02)).abs() < 1e-12);
@@ -146,16 +145,7 @@ mod tests {
 
     #[test]
     fn a_pi_law_adds_its_gain_times_the_running_error_sum() {
-        let pi = Policy {
-            sim_transitions: 0,
-            controller: Controller::Linear {
-                task: Task::Stepping,
-                u0: -0.04,
-                x_ref: vec![-0.1, 0.0],
-                gains: vec![-1.0, 0.0],
-                ki: -0.5,
-            },
-        };
+        let pi = stepping_law(-0.04, [-0.1, 0.0], [-1.0, 0.0], -0.5);
         let mut m = Memory::default();
         // Errors 0.01, then 0.02: the sum is 0.01, then 0.03.
         assert!((pi.act(&[-0.09, 0.0], &mut m) - (-0.04 - 0.01 - 0.005)).abs() < 1e-15);

@@ -48,8 +48,10 @@ crate::stage_params! {
         grid: Option<usize> = None, unit "centres";
         /// Add a linear term in the state to the actor's mean (as rl_train's `linear`).
         linear: bool = false, unit "";
-        /// Give the actor memory (stepping only; not in the seed): a learned gain on the running sum of the roll error over the episode, θ_roll − θ_d in units of 1° × section, held within ±20 (an integral term; see `rl::actor_critic::Integral`).
+        /// Give the actor memory (stepping only; not in the seed): a learned gain on the running sum of the roll error over the episode, θ_roll − θ_d in units of `integral_unit_deg` × section, held within ±20° × section (an integral term; see `rl::actor_critic::Integral`).
         integral: bool = false, unit "";
+        /// The unit of the integral feature: its scale, and so the step size of its gain (30 chosen on tuning seeds against 1, 3 and 10: pipelines/tune_memory.toml).
+        integral_unit_deg: f64 = 30.0, unit "deg·section";
         /// Learner seed (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
         /// Position in the chain: each iteration has its own training episodes.
@@ -117,7 +119,7 @@ impl Stage for ModelFreeTrain {
         if p.transitions == 0 || p.sections == 0 || p.grid == Some(0) {
             return err("transitions", "transitions, sections and grid must be at least 1".into());
         }
-        super::rl_train::check_integral(p.task, p.integral)?;
+        super::rl_train::check_integral(p.task, p.integral, p.integral_unit_deg)?;
         super::rl_train::check_learning_rates(p.gamma, p.alpha, p.beta, p.sigma_max)
     }
     fn run(p: &ModelFreeParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
@@ -134,7 +136,7 @@ impl Stage for ModelFreeTrain {
             seed: ctx.stream_seed(&format!("model_free/{}/{}/actor", p.seed, p.iteration)),
             average_last: 0.0,
             linear: p.linear,
-            integral: p.integral,
+            integral: p.integral.then_some(p.integral_unit_deg),
             ..super::rl_train::ac_params(p.task, p.gamma, p.alpha, p.beta, p.sigma_max, p.grid)
         };
         let (lo, hi) = p.task.default_state_box();

@@ -83,8 +83,10 @@ crate::stage_params! {
         start: ActorStart = ActorStart::Zero, unit "";
         /// Add a linear term in the state to the actor's mean (u = NGnet + gains · state scaled to [−1, 1] over the NGnet box; not in the seed): a feedback gain that holds beyond the data box, where the NGnet flattens out.
         linear: bool = false, unit "";
-        /// Give the actor memory (stepping only; not in the seed): a learned gain on the running sum of the roll error over the episode, θ_roll − θ_d in units of 1° × section, held within ±20 (an integral term; see `rl::actor_critic::Integral`).
+        /// Give the actor memory (stepping only; not in the seed): a learned gain on the running sum of the roll error over the episode, θ_roll − θ_d in units of `integral_unit_deg` × section, held within ±20° × section (an integral term; see `rl::actor_critic::Integral`).
         integral: bool = false, unit "";
+        /// The unit of the integral feature: its scale, and so the step size of its gain (30 chosen on tuning seeds against 1, 3 and 10: pipelines/tune_memory.toml).
+        integral_unit_deg: f64 = 30.0, unit "deg·section";
         /// Give each model episode a persistent offset per GP target, drawn with the between-episode variance of the GP's residuals on `data` (rows grouped by table and `meta_rollout`; one-way random-effects estimate), the per-section noise shrunk to match (not in the seed): disturbances that last an episode (trunk mass, friction) then persist on the model too, instead of being white noise.
         episode_offsets: bool = false, unit "";
         /// End a model episode with the exit reward at a transition where, for some GP target, the model's own variance exceeds this many squared times its noise variance (not in the seed; none = never): keeps the actor where the model has data.
@@ -177,12 +179,13 @@ pub(crate) fn ac_params(
 }
 
 /// An integral term only where the task has a state target (shared with `model_free_train`).
-pub(crate) fn check_integral(task: Task, integral: bool) -> Result<(), super::params::ParamError> {
+pub(crate) fn check_integral(task: Task, integral: bool, unit_deg: f64) -> Result<(), super::params::ParamError> {
+    let err = |k: &str, m: String| Err(super::params::ParamError { key: Some(k.into()), message: m });
     if integral && task == Task::Walking {
-        return Err(super::params::ParamError {
-            key: Some("integral".into()),
-            message: "integral sums the roll error: stepping only (walking has no state target)".into(),
-        });
+        return err("integral", "integral sums the roll error: stepping only (walking has no state target)".into());
+    }
+    if !(unit_deg.is_finite() && unit_deg > 0.0) {
+        return err("integral_unit_deg", format!("the integral unit must be finite and > 0, got {unit_deg}"));
     }
     Ok(())
 }
@@ -352,7 +355,7 @@ pub(crate) fn train_on(
         average_last: p.average_last.unwrap_or(p.task.default_average_last()),
         start_u,
         linear: p.linear,
-        integral: p.integral,
+        integral: p.integral.then_some(p.integral_unit_deg),
         ..ac_params(p.task, p.gamma, p.alpha, p.beta, p.sigma_max, p.grid)
     };
     // The NGnet covers the data box itself (the env's box is widened by the margin).
@@ -409,7 +412,7 @@ impl Stage for RlTrain {
     fn check(p: &RlTrainParams) -> Result<(), super::params::ParamError> {
         let err = |k: &str, m: String| Err(super::params::ParamError { key: Some(k.into()), message: m });
         check_learning_rates(p.gamma, p.alpha, p.beta, p.sigma_max)?;
-        check_integral(p.task, p.integral)?;
+        check_integral(p.task, p.integral, p.integral_unit_deg)?;
         if p.episodes == 0 || p.sections == 0 || p.grid == Some(0) {
             return err("episodes", "episodes, sections and grid must be at least 1".into());
         }
