@@ -237,16 +237,27 @@ fn an_unknown_controller_names_the_stage_the_parameter_and_the_known_ones() {
     assert!(e.contains("`stance_gaits`") && e.contains("`hop`"), "{e}");
 }
 
-/// `pipelines/tune.toml` and `tune_smoke.toml` validate and plan source →
-/// four gait_tune stages → report.
+/// Every pipeline file in `pipelines/` validates and plans its report;
+/// `tune.toml` and `tune_smoke.toml` plan source → four gait_tune stages →
+/// report.
 #[test]
-fn the_tuning_pipelines_are_valid() {
+fn the_pipeline_files_are_valid() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    for (name, stages) in [
+    let expected = [
         ("tune", &["tune_high_step", "tune_walk", "tune_slow_walk", "tune_tall_step", "report"][..]),
         ("tune_smoke", &["tune_high_step", "tune_walk", "tune_slow_walk", "tune_tall_step", "report"][..]),
         ("tune_robust", &["tune_tall_step_robust", "report"][..]),
-    ] {
+    ];
+    let mut names: Vec<String> = std::fs::read_dir(root.join("pipelines"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .filter(|p| std::fs::read_to_string(p).unwrap().contains("[stages."))
+        .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert!(names.len() >= 8 && names.iter().any(|n| n == "paper"), "{names:?}");
+    for name in &names {
         let file = std::fs::read_to_string(root.join(format!("pipelines/{name}.toml"))).unwrap();
         let ws = common::Ws::new(&file);
         std::fs::write(ws.path("pipelines/gaits.toml"), gaitlab::sim::biped::gait::GAITS_TOML).unwrap();
@@ -254,6 +265,7 @@ fn the_tuning_pipelines_are_valid() {
         let err = common::stderr(&out);
         assert!(out.status.success(), "{name}: {err}");
         let text = String::from_utf8_lossy(&out.stdout).to_string() + &err;
+        let stages = expected.iter().find(|(n, _)| n == name).map_or(&["report"][..], |(_, s)| s);
         for stage in stages {
             assert!(text.contains(stage), "{name}: {stage} not planned:\n{text}");
         }

@@ -85,7 +85,7 @@ crate::stage_params! {
         linear: bool = false, unit "";
         /// Give the actor memory (stepping only; not in the seed): a learned gain on the running sum of the roll error over the episode, θ_roll − θ_d in units of `integral_unit_deg` × section, held within ±20° × section (an integral term; see `rl::actor_critic::Integral`).
         integral: bool = false, unit "";
-        /// The unit of the integral feature: its scale, and so the step size of its gain (30 chosen on tuning seeds against 1, 3 and 10: pipelines/tune_memory.toml).
+        /// The unit of the integral feature: its scale, and so the step size of its gain (30 chosen on tuning seeds against 1, 3, 10 and 100: pipelines/tune_memory.toml).
         integral_unit_deg: f64 = 30.0, unit "deg·section";
         /// Give each model episode a persistent offset per GP target, drawn with the between-episode variance of the GP's residuals on `data` (rows grouped by table and `meta_rollout`; one-way random-effects estimate), the per-section noise shrunk to match (not in the seed): disturbances that last an episode (trunk mass, friction) then persist on the model too, instead of being white noise.
         episode_offsets: bool = false, unit "";
