@@ -182,7 +182,7 @@ fn targets(task: Task, dist: &BTreeMap<Key, Group>) -> Vec<String> {
             // Not a target of the study: the stronger baseline for a learner with memory.
             if let Some(f) = find("pi_feedback", 0) {
                 let below = gp.iter().all(|(_, g)| g.hi() < f.lo());
-                let not_above = gp.iter().all(|(_, g)| g.lo() <= f.hi());
+                let above = gp.iter().all(|(_, g)| g.lo() > f.hi());
                 out.push(format!(
                     "Beside the targets, against the hand-made PI feedback ({:.3}° [{:.3}, {:.3}]; the baseline for a learner with memory): {}.",
                     f.mean,
@@ -190,10 +190,10 @@ fn targets(task: Task, dist: &BTreeMap<Key, Group>) -> Vec<String> {
                     f.hi(),
                     if below {
                         "below it at every iteration, intervals apart"
-                    } else if not_above {
-                        "not separated from it at some iteration"
+                    } else if above {
+                        "above it at every iteration, intervals apart"
                     } else {
-                        "above it at some iteration, intervals apart"
+                        "not separated from it at every iteration"
                     }
                 ));
             }
@@ -601,7 +601,7 @@ mod tests {
             "{}",
             r.markdown
         );
-        assert!(r.markdown.contains("PI feedback (0.060° [0.050, 0.070]; the baseline for a learner with memory): above it at some iteration, intervals apart."), "{}", r.markdown);
+        assert!(r.markdown.contains("PI feedback (0.060° [0.050, 0.070]; the baseline for a learner with memory): above it at every iteration, intervals apart."), "{}", r.markdown);
         assert!(
             r.markdown.contains(
                 "model-free learning's best result (0.420 after 2000 simulator transitions, 0 falls in 60 episodes) with ≤ 1/10 of them and no more falls: **met**"
