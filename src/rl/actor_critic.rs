@@ -695,6 +695,36 @@ mod tests {
         assert_eq!(same.policy.w_lin, prev.policy.w_lin);
     }
 
+    #[test]
+    fn a_warm_start_keeps_the_integral_gain_and_the_mean_at_a_zero_sum() {
+        let prev_net = NgNet::new(vec![-0.2, -1.0], vec![0.0, 1.0], 3);
+        let names: Vec<String> = vec!["roll_rad".into(), "phase_rad".into()];
+        let p = AcParams { integral: Some(30.0), episodes: 0, average_last: 0.0, ..AcParams::for_task(Task::Stepping) };
+        let mut prev = PolicyFile {
+            task: Task::Stepping,
+            state_names: names.clone(),
+            net: prev_net.clone(),
+            policy: GaussianPolicy::new(prev_net.len(), 1, 0.03),
+            critic: vec![0.0; prev_net.len()],
+            u_range: (-0.15, 0.05),
+            params: p.clone(),
+            integral: Integral::for_task(Task::Stepping, &names, 30.0),
+        };
+        prev.policy.w_mu.iter_mut().enumerate().for_each(|(i, w)| *w = -0.09 + 0.002 * i as f64);
+        prev.policy.w_lin = vec![-0.3];
+        // Zero episodes on a new box: the integral gain is carried as it is (its unit is fixed),
+        // the NGnet takes up the mean at a zero error sum.
+        let net = NgNet::new(vec![-0.25, -1.5], vec![0.05, 1.5], 3);
+        let (carried, _) = train(&mut Scalar2, net, Some(&prev), &p, None, |_| {}).unwrap();
+        assert_eq!(carried.policy.w_lin, vec![-0.3]);
+        assert_eq!(carried.integral, prev.integral);
+        let mean0 = |f: &PolicyFile, x: &[f64]| f.policy.mean(&f.net.basis(x), &[0.0]);
+        for x in [[-0.1, 0.0], [-0.15, 0.5], [-0.05, -0.7]] {
+            let (a, b) = (mean0(&prev, &x), mean0(&carried, &x));
+            assert!((a - b).abs() < 2e-3, "at {x:?}: {a} vs carried {b}");
+        }
+    }
+
     /// A two-state stepping-shaped env for warm-start checks (never stepped).
     struct Scalar2;
     impl TrainEnv for Scalar2 {

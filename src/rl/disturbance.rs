@@ -211,6 +211,7 @@ impl Episode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rl::controller::Memory;
 
     #[test]
     fn undisturbed_episode_is_the_plain_simulator() {
@@ -261,8 +262,7 @@ mod tests {
             for (label, d) in [("undisturbed", Disturbance::none(task)), ("disturbed", Disturbance::for_task(task))] {
                 for &u in consts {
                     let t0 = std::time::Instant::now();
-                    let runs =
-                        evaluate_with(task, &|_: &[f64], _: &mut crate::rl::controller::Memory| u, 20, 40, &d, 11);
+                    let runs = evaluate_with(task, &|_: &[f64], _: &mut Memory| u, 20, 40, &d, 11);
                     let secs = t0.elapsed().as_secs_f64();
                     let per: Vec<f64> = runs.iter().filter_map(|r| run_metric(task, r, 10, 40)).collect();
                     let (m, sd) = crate::report::stats::mean_std(&per);
@@ -289,8 +289,7 @@ mod tests {
             let probe: &[f64] = if task == Task::Stepping { &[-0.09] } else { &[0.14, 0.18, 0.20] };
             for (label, d) in &parts {
                 for &u in probe {
-                    let runs =
-                        evaluate_with(task, &|_: &[f64], _: &mut crate::rl::controller::Memory| u, 20, 40, d, 11);
+                    let runs = evaluate_with(task, &|_: &[f64], _: &mut Memory| u, 20, 40, d, 11);
                     let per: Vec<f64> = runs.iter().filter_map(|r| run_metric(task, r, 10, 40)).collect();
                     let (m, sd) = crate::report::stats::mean_std(&per);
                     let falls = runs.iter().filter(|r| r.fell).count();

@@ -48,9 +48,9 @@ crate::stage_params! {
         grid: Option<usize> = None, unit "centres";
         /// Add a linear term in the state to the actor's mean (as rl_train's `linear`).
         linear: bool = false, unit "";
-        /// Give the actor memory (stepping only; not in the seed): a learned gain on the running sum of the roll error over the episode, θ_roll − θ_d in units of `integral_unit_deg` × section, held within ±20° × section (an integral term; see `rl::actor_critic::Integral`).
+        /// Give the actor memory, a learned gain on the running roll-error sum (as rl_train's `integral`; stepping only).
         integral: bool = false, unit "";
-        /// The unit of the integral feature: its scale, and so the step size of its gain (30 chosen on tuning seeds against 1, 3, 10 and 100: pipelines/tune_memory.toml).
+        /// The unit of the integral feature (as rl_train's `integral_unit_deg`).
         integral_unit_deg: f64 = 30.0, unit "deg·section";
         /// Learner seed (mixed with the pipeline seed).
         seed: u64 = 0, unit "";

@@ -55,11 +55,15 @@ pub(super) fn learner_settings(b: &mut Builder) {
     for task in [Task::Stepping, Task::Walking] {
         // setting → iteration → one run per learner seed
         let mut by: BTreeMap<String, BTreeMap<i64, Vec<Run>>> = BTreeMap::new();
+        // setting → its policy_kind: a setting is compared with the best of its own kind
+        let mut kind_of: BTreeMap<String, String> = BTreeMap::new();
         for m in b.metrics_of(MetricsKind::PolicyEval(task)).into_iter().filter(|m| is_tuning(m)) {
             let Some(v) = m.metrics.get(task.metric()).copied() else { continue };
             let it = m.metrics.get("iteration").copied().unwrap_or(0.0).round() as i64;
             let falls = m.metrics.get("falls").copied().unwrap_or(0.0);
-            let runs = by.entry(setting_of(&m.stage)).or_default().entry(it).or_default();
+            let setting = setting_of(&m.stage);
+            kind_of.insert(setting.clone(), m.param_str("policy_kind").unwrap_or("").to_string());
+            let runs = by.entry(setting).or_default().entry(it).or_default();
             runs.push(Run { seed: seed_of(&m.stage).to_string(), value: v, falls });
         }
         if by.is_empty() {
@@ -72,9 +76,10 @@ pub(super) fn learner_settings(b: &mut Builder) {
                  evaluated on the `tuning` episodes (disjoint from the `evaluation` episodes every reported \
                  policy faces). Mean over learner seeds [95 % t-interval]; falls are summed over seeds and \
                  episodes. The setting is the stage name (see the pipeline file for its parameters). \
-                 Δ vs best: the mean over learner seeds of (setting − best setting) at the last \
-                 iteration, seed by seed on the same episodes, with its 95 % t-interval; an interval \
-                 that excludes 0 separates the two on these seeds.",
+                 Δ vs best: the mean over learner seeds of (setting − best setting of the same \
+                 `policy_kind`, e.g. GP-model or model-free learners) at the last iteration, seed by \
+                 seed on the same episodes, with its 95 % t-interval; an interval that excludes 0 \
+                 separates the two on these seeds.",
             );
             any = true;
         }
@@ -91,16 +96,22 @@ pub(super) fn learner_settings(b: &mut Builder) {
         header.push(format!("Δ vs best (iteration {last}, paired)"));
         let mut t = MdTable::new(&header).labels(1);
         let lower_better = task == Task::Stepping;
-        let best = by
-            .iter()
-            .filter_map(|(s, m)| m.get(&last).map(|runs| (s.clone(), mean_ci95(&values(runs)).0)))
-            .filter(|(_, v)| v.is_finite())
-            .min_by(|a, b| if lower_better { a.1.total_cmp(&b.1) } else { b.1.total_cmp(&a.1) })
-            .map(|(s, _)| s);
-        let best_runs = best.as_ref().and_then(|b| by.get(b)).and_then(|m| m.get(&last));
+        // policy_kind → its best setting at the last iteration
+        let mut best: BTreeMap<&str, (&str, f64)> = BTreeMap::new();
+        for (s, m) in &by {
+            let Some(v) = m.get(&last).map(|runs| mean_ci95(&values(runs)).0).filter(|v| v.is_finite()) else {
+                continue;
+            };
+            let kind = kind_of[s].as_str();
+            if best.get(kind).is_none_or(|b| if lower_better { v < b.1 } else { v > b.1 }) {
+                best.insert(kind, (s.as_str(), v));
+            }
+        }
         for (s, m) in &by {
             let seeds = m.values().map(Vec::len).max().unwrap_or(0);
-            let mark = if best.as_deref() == Some(s.as_str()) { " (best)" } else { "" };
+            let best_of_kind = best.get(kind_of[s].as_str()).map(|b| b.0);
+            let best_runs = best_of_kind.and_then(|b| by.get(b)).and_then(|m| m.get(&last));
+            let mark = if best_of_kind == Some(s.as_str()) { " (best)" } else { "" };
             let mut row = vec![format!("`{s}`{mark}"), count(Some(seeds as f64))];
             for i in &its {
                 row.push(match m.get(i) {
@@ -113,7 +124,7 @@ pub(super) fn learner_settings(b: &mut Builder) {
             }
             row.push(count(m.get(&last).map(|runs| runs.iter().map(|r| r.falls).sum())));
             let diffs = match (m.get(&last), best_runs) {
-                (Some(r), Some(b)) if best.as_deref() != Some(s.as_str()) => paired_differences(r, b),
+                (Some(r), Some(b)) if best_of_kind != Some(s.as_str()) => paired_differences(r, b),
                 _ => Vec::new(),
             };
             row.push(if diffs.len() >= 2 {
@@ -165,6 +176,32 @@ mod tests {
         );
         assert!(l.contains(&"| `step_a5` (best) | 2 | — | 0.200 [0.200, 0.200] | 0 | — |"), "{}", r.markdown);
         assert!(!r.markdown.contains("`step_eval`"));
+    }
+
+    #[test]
+    fn each_setting_is_compared_with_the_best_of_its_policy_kind() {
+        let mf = |stage: &str, err: f64| {
+            let mut m = tuning_eval(stage, 2.0, err, "tuning");
+            m.params = Some(serde_json::json!({"policy_kind": "model_free_10x", "episode_set": "tuning"}));
+            m
+        };
+        let inputs = Inputs {
+            metrics: vec![
+                tuning_eval("step_a0_eval2@100", 2.0, 0.3, "tuning"),
+                tuning_eval("step_a0_eval2@101", 2.0, 0.4, "tuning"),
+                tuning_eval("step_a5_eval2@100", 2.0, 0.2, "tuning"),
+                tuning_eval("step_a5_eval2@101", 2.0, 0.2, "tuning"),
+                // a model-free setting below both: best of its own kind only
+                mf("step_mf_eval2@100", 0.1),
+                mf("step_mf_eval2@101", 0.1),
+            ],
+            ..Default::default()
+        };
+        let r = build(&inputs, &Options::default()).unwrap();
+        let l = lines_of(&r.markdown);
+        assert!(l.contains(&"| `step_a5` (best) | 2 | 0.200 [0.200, 0.200] | 0 | — |"), "{}", r.markdown);
+        assert!(l.contains(&"| `step_a0` | 2 | 0.350 [-0.285, 0.985] | 0 | 0.150 [-0.485, 0.785] |"), "{}", r.markdown);
+        assert!(l.contains(&"| `step_mf` (best) | 2 | 0.100 [0.100, 0.100] | 0 | — |"), "{}", r.markdown);
     }
 
     #[test]
