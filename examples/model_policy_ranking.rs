@@ -14,7 +14,8 @@
 //!   GP_POLICIES=datasets/step_e3kb4_rl3@100/policy.json [GP_OFFSETS=1] [GP_ABS=1] \
 //!   cargo run --release --example model_policy_ranking
 //! ```
-//! `GP_OFFSETS=1` adds `rl_train`'s per-episode offsets (`GP_OFFSETS=2`: twice their sd); `GP_ABS=1` scores
+//! `GP_OFFSETS=1` adds `rl_train`'s per-episode offsets (`GP_OFFSETS=2`: twice their sd); `GP_NOISE=s`
+//! scales the model's noise sd as `rl_train`'s `model_noise`; `GP_ABS=1` scores
 //! −|θ_roll − θ_d| instead of the squared error (stepping).
 
 use gaitlab::rl::controller::{Memory, Policy};
@@ -45,6 +46,9 @@ fn main() {
         println!("per-episode offset sd per target: {sd:?}");
         env = env.with_episode_offsets(sd);
     }
+    if let Ok(s) = std::env::var("GP_NOISE") {
+        env = env.with_noise_scale(s.parse().expect("GP_NOISE is a number"));
+    }
     let names = env.state_names.clone();
     let (t_lo, t_hi) = task.u_range();
     let (u_lo, u_hi) = env.u_range;
@@ -56,7 +60,7 @@ fn main() {
         for e in 0..400u64 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(e * 7919 + 1);
             let mut x = d.starts[rng.random_range(0..d.starts.len())].clone();
-            let off = env.draw_offsets(&mut rng);
+            let off = env.draw_episode(&mut rng);
             let mut memory = Memory::default();
             for _ in 0..40 {
                 let full: Vec<f64> =

@@ -39,6 +39,16 @@ pub fn gpr_lml(
     y: &[f64],
     with_grad: bool,
 ) -> Result<(GprPosterior, Option<Vec<f64>>), GpError> {
+    gpr_lml_kinv(kernel, x, y, with_grad).map(|(p, g)| (p, g.map(|g| g.0)))
+}
+
+/// [`gpr_lml`] that also returns the (K + σn²I)⁻¹ its gradient was computed with.
+fn gpr_lml_kinv(
+    kernel: &Kernel,
+    x: &Inputs,
+    y: &[f64],
+    with_grad: bool,
+) -> Result<(GprPosterior, Option<(Vec<f64>, Mat<f64>)>), GpError> {
     let n = x.n;
     let mut l = kernel.gram(x);
     let jitter = chol_in_place(&mut l, "regression covariance K + noise")?;
@@ -52,7 +62,8 @@ pub fn gpr_lml(
     let grad = if with_grad {
         let kinv = inverse_from_chol(&l);
         let c = kernel.contract(x, Some(kinv.as_ref()), &[&alpha]);
-        Some((0..kernel.theta.len()).map(|j| 0.5 * dot(&alpha, &c.products[j][0]) - 0.5 * c.trace[j]).collect())
+        let g = (0..kernel.theta.len()).map(|j| 0.5 * dot(&alpha, &c.products[j][0]) - 0.5 * c.trace[j]).collect();
+        Some((g, kinv))
     } else {
         None
     };
@@ -125,6 +136,123 @@ pub fn fit_gpr(
     Ok((kernel, post, FitReport { evaluations, iterations, stop, best_start }))
 }
 
+/// `x` with one more column: each row's group latent `w[groups[i]]`.
+pub fn with_latent(x: &Inputs, groups: &[usize], w: &[f64]) -> Inputs {
+    let mut data = Vec::with_capacity(x.n * (x.d + 1));
+    for i in 0..x.n {
+        data.extend_from_slice(x.row(i));
+        data.push(w[groups[i]]);
+    }
+    Inputs { n: x.n, d: x.d + 1, data }
+}
+
+/// Sd of the seeded N(0, sd²) start of the latents (0 would be a saddle:
+/// with equal latents every input gradient vanishes).
+const LATENT_START_SD: f64 = 0.3;
+/// Latents are searched within ±this (their prior is N(0, 1)).
+const LATENT_BOUND: f64 = 4.0;
+
+/// −log p(y | X, w, θ) − log N(w; 0, I) (constants dropped) and its gradient
+/// in (θ, w), for a kernel whose last input column is the row's group latent.
+/// ∂ log p/∂θ is eq. 5.9; for the latent column c, with A = ααᵀ − K̃⁻¹,
+/// ∂ log p/∂z_ic = Σ_j A_ij ∂K_ij/∂z_ic = −α_c Σ_j A_ij K_ij (z_ic − z_jc)
+/// (SE-ARD, α_c = 1/ℓ_c²), summed over the rows of each group.
+fn latent_objective(
+    kind: super::kernel::KernelKind,
+    x: &Inputs,
+    y: &[f64],
+    groups: &[usize],
+    params: &[f64],
+) -> Result<(f64, Vec<f64>), GpError> {
+    let np = kind.n_params(x.d + 1);
+    let (theta, w) = params.split_at(np);
+    let kernel = Kernel { kind, theta: theta.to_vec() };
+    let xa = with_latent(x, groups, w);
+    let (post, grad) = gpr_lml_kinv(&kernel, &xa, y, true)?;
+    let (g_theta, kinv) = grad.expect("asked for the gradient");
+    let k = kernel.gram(&xa);
+    let c = x.d;
+    let alpha_c = theta[1 + c].exp();
+    let n = x.n;
+    let mut gw = vec![0.0; w.len()];
+    for i in 0..n {
+        let zi = xa.data[i * (c + 1) + c];
+        let mut s = 0.0;
+        for j in 0..n {
+            let a = post.alpha[i] * post.alpha[j] - kinv[(i, j)];
+            s += a * k[(i, j)] * (zi - xa.data[j * (c + 1) + c]);
+        }
+        gw[groups[i]] -= alpha_c * s;
+    }
+    let f = -post.lml + 0.5 * dot(w, w);
+    let mut g: Vec<f64> = g_theta.iter().map(|v| -v).collect();
+    g.extend(gw.iter().zip(w).map(|(gl, wg)| -gl + wg));
+    Ok((f, g))
+}
+
+/// GP regression with one latent input per group of rows (a "hidden
+/// parameter" GP; not in the seed): each group g (one simulator episode) gets
+/// a scalar w_g as an extra input column, with prior N(0, 1), found together
+/// with the hyperparameters by maximising log p(y | X, w, θ) + log p(w) (MAP;
+/// projected L-BFGS). A disturbance that lasts an episode and changes its
+/// dynamics (trunk mass, friction) is then part of the mean function instead
+/// of white noise. `kernel0` is a fitted kernel on the `x.d` observed inputs
+/// (SE-ARD + noise); the latent dimension has α = 1 (fixed) and the latents
+/// start at seeded N(0, 0.3²) draws. Returns the kernel on d + 1 inputs, its
+/// posterior on [`with_latent`] inputs, and the latents.
+pub fn fit_gpr_latent(
+    x: &Inputs,
+    y: &[f64],
+    groups: &[usize],
+    kernel0: &Kernel,
+    seed: u64,
+    bounds: &HyperBounds,
+) -> Result<(Kernel, GprPosterior, Vec<f64>, FitReport), GpError> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let kind = kernel0.kind;
+    assert!(kind.is_ard() && kind.has_noise(), "episode latents need an SE-ARD + noise kernel");
+    assert_eq!(groups.len(), x.n, "one group per row");
+    let n_groups = groups.iter().max().map_or(0, |g| g + 1);
+    let d = x.d;
+    // θ on d + 1 inputs: the fitted one with α = 1 for the latent column.
+    let mut theta = kernel0.theta.clone();
+    theta.insert(1 + d, 0.0);
+    let k1 = Kernel { kind, theta };
+    let (mut lo, mut hi) = bounds.for_kernel(&k1, d + 1);
+    // The latent column's α stays 1: with it free, w → c·w and α → α/c²
+    // leave the likelihood unchanged while the prior keeps shrinking w, so
+    // the MAP runs off to w → 0, α → ∞. Fixed, the prior sets the latents' scale.
+    (lo[1 + d], hi[1 + d]) = (0.0, 0.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut start = k1.theta.clone();
+    for _ in 0..n_groups {
+        let e: f64 = StandardNormal.sample(&mut rng);
+        start.push(LATENT_START_SD * e);
+        lo.push(-LATENT_BOUND);
+        hi.push(LATENT_BOUND);
+    }
+    let obj = |p: &[f64]| match latent_objective(kind, x, y, groups, p) {
+        Ok(v) => v,
+        Err(_) => (f64::INFINITY, vec![f64::NAN; p.len()]),
+    };
+    let opts = OptOptions { max_iterations: 500, max_evaluations: 1000, ..OptOptions::default() };
+    let res = minimize(obj, &start, &lo, &hi, &opts);
+    if !res.f.is_finite() {
+        return Err(GpError::NonFinite { what: "regression marginal likelihood with episode latents".into() });
+    }
+    let np = kind.n_params(d + 1);
+    let kernel = Kernel { kind, theta: res.x[..np].to_vec() };
+    let w = res.x[np..].to_vec();
+    let (post, _) = gpr_lml(&kernel, &with_latent(x, groups, &w), y, false)?;
+    Ok((
+        kernel,
+        post,
+        w,
+        FitReport { evaluations: res.evaluations, iterations: res.iterations, stop: res.stop, best_start: 0 },
+    ))
+}
+
 /// Residuals of the training rows, each block predicted from the other rows
 /// only (same hyperparameters): for a block B,
 /// y_B − μ_{−B}(X_B) = [K̃⁻¹]_BB⁻¹ α_B with K̃ = K + σn²I, α = K̃⁻¹y (the
@@ -163,8 +291,14 @@ pub struct GprTargetModel {
     pub jitter: f64,
     /// Log marginal likelihood in the original units.
     pub lml: f64,
+    /// Per group of [`GprModel::groups`], its latent input ([`fit_gpr_latent`]; empty = none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub latent: Vec<f64>,
     #[serde(skip)]
     l: Option<Mat<f64>>,
+    /// With a latent: the training inputs with the latent column ([`with_latent`]).
+    #[serde(skip)]
+    x_aug: Option<Inputs>,
 }
 
 /// A saved multi-output regressor: one independent GP per target, shared inputs.
@@ -176,6 +310,9 @@ pub struct GprModel {
     /// Standardised training inputs.
     pub x_train: Inputs,
     pub outputs: Vec<GprTargetModel>,
+    /// Per training row, its group (simulator episode) for the targets' latents (empty = none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub groups: Vec<usize>,
 }
 
 impl GprTargetModel {
@@ -188,8 +325,17 @@ impl GprTargetModel {
             y_scale,
             jitter: post.jitter,
             lml: post.lml - n as f64 * y_scale.ln(),
+            latent: Vec::new(),
             l: Some(post.l.clone()),
+            x_aug: None,
         }
+    }
+
+    /// The same target fitted with per-group latents `latent` on `x_aug` ([`with_latent`]).
+    pub fn with_latent(mut self, latent: Vec<f64>, x_aug: Inputs) -> Self {
+        self.latent = latent;
+        self.x_aug = Some(x_aug);
+        self
     }
 }
 
@@ -200,14 +346,20 @@ impl GprModel {
         let text = std::fs::read_to_string(path).map_err(|e| io(e.to_string()))?;
         let mut m: GprModel = serde_json::from_str(&text).map_err(|e| io(format!("not a gpr model: {e}")))?;
         let n = m.x_train.n;
+        let n_groups = m.groups.iter().max().map_or(0, |g| g + 1);
         if m.features.len() != m.x_train.d
             || m.x_train.data.len() != n * m.x_train.d
             || m.outputs.iter().any(|o| o.alpha.len() != n)
+            || !(m.groups.is_empty() || m.groups.len() == n)
+            || m.outputs.iter().any(|o| !o.latent.is_empty() && o.latent.len() != n_groups)
         {
-            return Err(io("inconsistent model sizes (training inputs, weights and features disagree)".into()));
+            return Err(io("inconsistent model sizes (training inputs, weights, groups and features disagree)".into()));
         }
         for o in &mut m.outputs {
-            let mut k = o.kernel.gram(&m.x_train);
+            if !o.latent.is_empty() {
+                o.x_aug = Some(with_latent(&m.x_train, &m.groups, &o.latent));
+            }
+            let mut k = o.kernel.gram(o.x_aug.as_ref().unwrap_or(&m.x_train));
             for i in 0..n {
                 k[(i, i)] += o.jitter;
             }
@@ -228,13 +380,41 @@ impl GprModel {
     ///
     /// # Panics
     /// If the model was deserialised without [`GprModel::load`] (no factor).
+    /// A target with episode latents predicts at latent 0 (the prior mean); see
+    /// [`GprModel::predict_in_episode`].
     pub fn predict(&self, z: &[f64]) -> Vec<(f64, f64)> {
+        self.predict_in(z, None)
+    }
+
+    /// Groups whose latents the targets carry (0 = none).
+    pub fn episode_count(&self) -> usize {
+        if self.outputs.iter().any(|o| !o.latent.is_empty()) {
+            self.groups.iter().max().map_or(0, |g| g + 1)
+        } else {
+            0
+        }
+    }
+
+    /// [`GprModel::predict`] in training group `group`: targets with latents
+    /// use that group's (the episode's disturbance as the model learned it).
+    pub fn predict_in_episode(&self, z: &[f64], group: usize) -> Vec<(f64, f64)> {
+        self.predict_in(z, Some(group))
+    }
+
+    fn predict_in(&self, z: &[f64], group: Option<usize>) -> Vec<(f64, f64)> {
         let zs = self.standardizer.apply(z);
         self.outputs
             .iter()
             .map(|o| {
                 let l = o.l.as_ref().expect("GprModel::load or a fitted model provides the factor");
-                let ks = o.kernel.cross(&self.x_train, &zs);
+                let ks = match &o.x_aug {
+                    Some(xa) => {
+                        let mut za = zs.clone();
+                        za.push(group.map_or(0.0, |g| o.latent[g]));
+                        o.kernel.cross(xa, &za)
+                    }
+                    None => o.kernel.cross(&self.x_train, &zs),
+                };
                 let mean = dot(&ks, &o.alpha);
                 let mut v = ks;
                 solve_lower(l, &mut v);
@@ -378,5 +558,81 @@ mod tests {
         assert!(p.lml > p0.lml + 10.0);
         let sd = k.noise_variance().sqrt();
         assert!(sd > 0.06 && sd < 0.15, "noise sd {sd}, {rep:?}");
+    }
+
+    /// Rows of `groups` episodes: y = sin(2x) + c_g x + noise, c_g spread over episodes.
+    fn episode_data(groups: usize, per: usize, seed: u64) -> (Inputs, Vec<f64>, Vec<usize>, Vec<f64>) {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let noise = Normal::new(0.0, 0.05).unwrap();
+        let c: Vec<f64> = (0..groups).map(|g| -0.6 + 1.2 * g as f64 / (groups - 1) as f64).collect();
+        let (mut xs, mut y, mut gr) = (Vec::new(), Vec::new(), Vec::new());
+        for g in 0..groups {
+            for i in 0..per {
+                let x = -1.5 + 3.0 * ((i * 7 + g * 3) % per) as f64 / per as f64;
+                xs.push(x);
+                y.push((2.0 * x).sin() + c[g] * x + noise.sample(&mut rng));
+                gr.push(g);
+            }
+        }
+        (Inputs { n: xs.len(), d: 1, data: xs }, y, gr, c)
+    }
+
+    #[test]
+    fn latent_objective_gradient_matches_finite_differences() {
+        let (x, y, groups, _) = episode_data(4, 6, 1);
+        let kind = KernelKind::SeArdNoise;
+        let mut p = Kernel::new(kind, 2, 0.8, 1.1, 0.05).theta;
+        p[2] = 0.4;
+        p.extend([0.3, -0.5, 0.1, 0.8]);
+        let (_, g) = latent_objective(kind, &x, &y, &groups, &p).unwrap();
+        for j in 0..p.len() {
+            let h = 1e-6;
+            let (mut a, mut b) = (p.clone(), p.clone());
+            a[j] += h;
+            b[j] -= h;
+            let num = (latent_objective(kind, &x, &y, &groups, &a).unwrap().0
+                - latent_objective(kind, &x, &y, &groups, &b).unwrap().0)
+                / (2.0 * h);
+            assert!((g[j] - num).abs() < 1e-5 * num.abs().max(1e-1), "parameter {j}: {} vs {num}", g[j]);
+        }
+    }
+
+    #[test]
+    fn episode_latents_recover_an_episode_effect_the_plain_fit_calls_noise() {
+        let (x, y, groups, c) = episode_data(8, 25, 2);
+        let k0 = Kernel::new(KernelKind::SeArdNoise, 1, 1.0, 1.0, 0.1);
+        let (k, _, _) = fit_gpr(&x, &y, &k0, true, 0, 1, &HyperBounds::default()).unwrap();
+        let (kl, post, w, _) = fit_gpr_latent(&x, &y, &groups, &k, 5, &HyperBounds::default()).unwrap();
+        // The plain fit explains the slopes' spread as noise; with latents the
+        // noise variance comes close to the true 0.05².
+        assert!(k.noise_variance() > 0.02, "plain noise {}", k.noise_variance());
+        assert!(kl.noise_variance() < 0.005, "latent noise {}", kl.noise_variance());
+        // A saved model predicts each episode's own function, and reloads to the same bits.
+        let xa = with_latent(&x, &groups, &w);
+        let t = GprTargetModel::new("y", kl.clone(), &post, 0.0, 1.0, y.len()).with_latent(w.clone(), xa);
+        let m = GprModel {
+            features: vec!["x".into()],
+            targets: vec!["y".into()],
+            standardizer: crate::gp::Standardizer::identity(1),
+            x_train: x.clone(),
+            outputs: vec![t],
+            groups: groups.clone(),
+        };
+        assert_eq!(m.episode_count(), 8);
+        // (The latents need not order the episodes by slope: the SE kernel in w
+        // can tell them apart in any arrangement.)
+        for g in 0..8 {
+            let p = m.predict_in_episode(&[1.0], g)[0].0;
+            let want = 2.0f64.sin() + c[g];
+            assert!((p - want).abs() < 0.05, "episode {g}: {p} vs {want}");
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.json");
+        m.save(&path).unwrap();
+        let back = GprModel::load(&path).unwrap();
+        assert_eq!(back.predict_in_episode(&[0.3], 3), m.predict_in_episode(&[0.3], 3));
+        assert_eq!(back.predict(&[0.3]), m.predict(&[0.3]));
     }
 }

@@ -134,6 +134,7 @@ fn gpr_model_round_trip_and_noise_in_variance() {
         standardizer: st,
         x_train: x,
         outputs: vec![t],
+        groups: Vec::new(),
     };
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("g.json");

@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 use super::controller::Memory;
 use super::ngnet::{dot, NgNet};
 use super::policy::GaussianPolicy;
-use super::task::{ModelEnv, Task};
+use super::task::{EpisodeDraw, ModelEnv, Task};
 use super::RlError;
 
 /// Learning settings (spec defaults in [`AcParams::for_task`]).
@@ -268,17 +268,17 @@ pub trait TrainEnv {
 }
 
 /// A model environment with episodes starting from rows of `starts` (policy-state order), drawn
-/// uniformly; each episode draws its own offsets when the env has them ([`ModelEnv::draw_offsets`]).
+/// uniformly; each episode draws its own offsets and latent when the env has them ([`ModelEnv::draw_episode`]).
 pub struct ModelStarts<'a, 'm> {
     pub env: &'a ModelEnv<'m>,
     pub starts: &'a [Vec<f64>],
-    /// The current episode's offsets.
-    pub offsets: Vec<f64>,
+    /// What the current episode drew (offsets, latent).
+    pub episode: EpisodeDraw,
 }
 
 impl<'a, 'm> ModelStarts<'a, 'm> {
     pub fn new(env: &'a ModelEnv<'m>, starts: &'a [Vec<f64>]) -> Self {
-        Self { env, starts, offsets: Vec::new() }
+        Self { env, starts, episode: EpisodeDraw::default() }
     }
 }
 
@@ -294,11 +294,11 @@ impl TrainEnv for ModelStarts<'_, '_> {
     }
     fn reset(&mut self, _: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
         let x = self.starts[rng.random_range(0..self.starts.len())].clone();
-        self.offsets = self.env.draw_offsets(rng);
+        self.episode = self.env.draw_episode(rng);
         x
     }
     fn step(&mut self, x: &[f64], u: f64, rng: &mut ChaCha8Rng) -> (Vec<f64>, f64, bool) {
-        self.env.step_in_episode(x, u, &self.offsets, rng)
+        self.env.step_in_episode(x, u, &self.episode, rng)
     }
 }
 

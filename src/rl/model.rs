@@ -21,6 +21,15 @@ pub trait TransitionModel: Send + Sync {
     fn noise_variance(&self) -> Vec<f64> {
         vec![0.0; self.targets().len()]
     }
+    /// Training episodes whose disturbance the model learned as a latent
+    /// input (`gpr_train` with `episode_latent`); 0 = none.
+    fn episode_count(&self) -> usize {
+        0
+    }
+    /// [`TransitionModel::predict`] in training episode `episode` (< [`TransitionModel::episode_count`]).
+    fn predict_in_episode(&self, z: &[f64], _episode: usize) -> Vec<(f64, f64)> {
+        self.predict(z)
+    }
     /// Per row of observed transitions (inputs z, targets y, a group per row):
     /// per target, y − μ(z), with μ predicted without the row's own group
     /// where the model can do that (a GP: see
@@ -47,6 +56,12 @@ impl TransitionModel for crate::gp::GprModel {
     }
     fn predict(&self, z: &[f64]) -> Vec<(f64, f64)> {
         crate::gp::GprModel::predict(self, z)
+    }
+    fn episode_count(&self) -> usize {
+        crate::gp::GprModel::episode_count(self)
+    }
+    fn predict_in_episode(&self, z: &[f64], episode: usize) -> Vec<(f64, f64)> {
+        crate::gp::GprModel::predict_in_episode(self, z, episode)
     }
     fn noise_variance(&self) -> Vec<f64> {
         self.outputs.iter().map(|o| o.y_scale * o.y_scale * o.kernel.noise_variance()).collect()

@@ -225,6 +225,15 @@ impl SimEnv for WalkingSim {
     }
 }
 
+/// What a model episode draws at its start ([`ModelEnv::draw_episode`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EpisodeDraw {
+    /// Per model target, its persistent offset (empty = none).
+    pub offsets: Vec<f64>,
+    /// For a model with episode latents: the training episode whose latent this episode runs with.
+    pub latent: Option<usize>,
+}
+
 /// A learned model as an environment: x(k+1) ~ N(μ(z), σ²(z)) per component
 /// (seed eqs. 12–13), reward computed from the sampled x(k+1) as on the
 /// simulator. A sampled state outside the data box widened by `margin` of
@@ -260,6 +269,8 @@ pub struct ModelEnv<'a> {
     /// With [`ModelEnv::with_uncertainty_exit`]: the ratio c, and per target
     /// the model's noise variance.
     uncertainty_exit: Option<(f64, Vec<f64>)>,
+    /// With [`ModelEnv::with_noise_scale`]: the factor s on the noise sd, and per target the model's noise variance.
+    noise_scale: Option<(f64, Vec<f64>)>,
 }
 
 impl<'a> ModelEnv<'a> {
@@ -308,6 +319,7 @@ impl<'a> ModelEnv<'a> {
             exit_reward,
             episode_sd: Vec::new(),
             uncertainty_exit: None,
+            noise_scale: None,
         })
     }
 
@@ -322,6 +334,24 @@ impl<'a> ModelEnv<'a> {
     pub fn with_uncertainty_exit(mut self, c: f64) -> Self {
         assert!(c.is_finite() && c > 0.0, "uncertainty exit ratio {c}");
         self.uncertainty_exit = Some((c, self.model.noise_variance()));
+        self
+    }
+
+    /// Samples transitions with the model's noise standard deviation scaled
+    /// by `s` (not in the seed): variance = (predictive − noise) + s²·noise,
+    /// so the model's own uncertainty stays and s = 0 leaves the GP's mean
+    /// dynamics plus that uncertainty. A GP fitted to explored data puts
+    /// everything its inputs do not explain into one white noise, of which
+    /// on the stepping data most is the exploration's own scatter rather than
+    /// anything a policy near its operating point meets; under it every
+    /// reasonable policy scores alike on the model, and the actor-critic's
+    /// signal drowns.
+    ///
+    /// # Panics
+    /// If `s` is not finite and ≥ 0.
+    pub fn with_noise_scale(mut self, s: f64) -> Self {
+        assert!(s.is_finite() && s >= 0.0, "noise scale {s}");
+        self.noise_scale = Some((s, self.model.noise_variance()));
         self
     }
 
@@ -343,15 +373,21 @@ impl<'a> ModelEnv<'a> {
         self
     }
 
-    /// One episode's offsets, per model target (empty, drawing nothing, without offsets).
-    pub fn draw_offsets<R: Rng>(&self, rng: &mut R) -> Vec<f64> {
-        self.episode_sd
+    /// What one model episode runs with: its offsets, per model target (empty,
+    /// drawing nothing, without offsets), then, for a model with episode
+    /// latents, a training episode drawn uniformly (drawing nothing without).
+    pub fn draw_episode<R: Rng>(&self, rng: &mut R) -> EpisodeDraw {
+        let offsets = self
+            .episode_sd
             .iter()
             .map(|sd| {
                 let e: f64 = StandardNormal.sample(rng);
                 sd * e
             })
-            .collect()
+            .collect();
+        let episodes = self.model.episode_count();
+        let latent = (episodes > 0).then(|| rng.random_range(0..episodes));
+        EpisodeDraw { offsets, latent }
     }
 
     /// The model's state features (features minus `u_rad`), and the map from
@@ -391,18 +427,36 @@ impl<'a> ModelEnv<'a> {
         self.z_map.iter().map(|m| m.map_or(u, |i| x[i])).collect()
     }
 
-    /// One sampled transition: (x(k+1), r(k+1), done), without episode offsets.
+    /// One sampled transition: (x(k+1), r(k+1), done), without episode offsets
+    /// (and at latent 0 for a model with episode latents).
     pub fn step<R: Rng>(&self, x: &[f64], u: f64, rng: &mut R) -> (Vec<f64>, f64, bool) {
-        self.step_in_episode(x, u, &[], rng)
+        self.step_in_episode(x, u, &EpisodeDraw::default(), rng)
     }
 
-    /// One sampled transition in an episode with `offsets` from [`ModelEnv::draw_offsets`]
-    /// (empty = none): per target, mean + offset and variance − sd².
-    pub fn step_in_episode<R: Rng>(&self, x: &[f64], u: f64, offsets: &[f64], rng: &mut R) -> (Vec<f64>, f64, bool) {
+    /// One sampled transition in an episode drawn by [`ModelEnv::draw_episode`]:
+    /// the prediction in its latent's training episode, if any; per target,
+    /// mean + offset and variance − sd².
+    pub fn step_in_episode<R: Rng>(
+        &self,
+        x: &[f64],
+        u: f64,
+        episode: &EpisodeDraw,
+        rng: &mut R,
+    ) -> (Vec<f64>, f64, bool) {
         let u = u.clamp(self.u_range.0, self.u_range.1);
-        let mut pred = self.model.predict(&self.z(x, u));
+        let z = self.z(x, u);
+        let mut pred = match episode.latent {
+            Some(g) => self.model.predict_in_episode(&z, g),
+            None => self.model.predict(&z),
+        };
+        let offsets = &episode.offsets;
         if self.too_uncertain(&pred) {
             return (x.to_vec(), self.exit_reward, true);
+        }
+        if let Some((s, noise)) = &self.noise_scale {
+            for (p, nv) in pred.iter_mut().zip(noise) {
+                p.1 = (p.1 - nv).max(0.0) + s * s * nv;
+            }
         }
         for ((p, o), sd) in pred.iter_mut().zip(offsets).zip(&self.episode_sd) {
             *p = (p.0 + o, p.1 - sd * sd);
@@ -480,7 +534,7 @@ mod tests {
         let (episodes, sections) = (2000, 20);
         let (mut means, mut within) = (Vec::new(), 0.0);
         for _ in 0..episodes {
-            let off = env.draw_offsets(&mut rng);
+            let off = env.draw_episode(&mut rng);
             let xs: Vec<f64> = (0..sections).map(|_| env.step_in_episode(&[0.0], 0.0, &off, &mut rng).0[0]).collect();
             let m = xs.iter().sum::<f64>() / sections as f64;
             within += xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (sections - 1) as f64 / episodes as f64;
@@ -492,13 +546,37 @@ mod tests {
         assert!((between - 0.00392).abs() < 0.0004, "variance of episode means {between}");
         // Without offsets the same model gives independent sections: Var(mean) = 0.01 / 20.
         let plain = ModelEnv::new(&m, Task::Stepping, vec![-10.0], vec![10.0], 0.0, (-0.1, 0.1), -1.0).unwrap();
-        assert!(plain.draw_offsets(&mut rng).is_empty());
+        assert!(plain.draw_episode(&mut rng) == EpisodeDraw::default());
         let mut v = 0.0;
         for _ in 0..episodes {
             let m: f64 = (0..sections).map(|_| plain.step(&[0.0], 0.0, &mut rng).0[0]).sum::<f64>() / sections as f64;
             v += m * m / episodes as f64;
         }
         assert!((v - 0.0005).abs() < 0.0001, "{v}");
+    }
+
+    #[test]
+    fn the_noise_scale_shrinks_the_sampled_noise_and_zero_leaves_the_mean() {
+        // next_roll = 0.5 roll + N(0, 0.01), all of it noise.
+        let m = model(&["roll_rad", "u_rad"], &["next_roll_rad"], vec![vec![0.5, 0.0]], vec![0.0], 0.01);
+        let env = |s: Option<f64>| {
+            let e = ModelEnv::new(&m, Task::Stepping, vec![-10.0], vec![10.0], 0.0, (-0.1, 0.1), -1.0).unwrap();
+            match s {
+                Some(s) => e.with_noise_scale(s),
+                None => e,
+            }
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        assert_eq!(env(Some(0.0)).step(&[0.2], 0.0, &mut rng).0, vec![0.1]);
+        let var = |e: &ModelEnv, rng: &mut rand_chacha::ChaCha8Rng| {
+            (0..20000).map(|_| (e.step(&[0.2], 0.0, rng).0[0] - 0.1).powi(2)).sum::<f64>() / 20000.0
+        };
+        let (half, plain) = (var(&env(Some(0.5)), &mut rng), var(&env(None), &mut rng));
+        assert!((half - 0.0025).abs() < 0.0002, "{half}");
+        assert!((plain - 0.01).abs() < 0.0006, "{plain}");
+        // Scale 1 is the plain sampling, draw for draw.
+        let (mut a, mut b) = (rand_chacha::ChaCha8Rng::seed_from_u64(4), rand_chacha::ChaCha8Rng::seed_from_u64(4));
+        assert_eq!(env(Some(1.0)).step(&[0.2], 0.0, &mut a), env(None).step(&[0.2], 0.0, &mut b));
     }
 
     /// A model whose variance grows with |u| beyond its noise variance 0.01.

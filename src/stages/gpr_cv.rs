@@ -46,6 +46,14 @@ impl Stage for GprCv {
                 message: format!("invalid value {} for parameter `folds`: expected at least 2", p.folds),
             });
         }
+        if p.regressor.episode_latent {
+            return Err(super::params::ParamError {
+                key: Some("episode_latent".into()),
+                message: "gpr_cv scores rows of unseen folds, whose episodes have no fitted latent: \
+                          episode_latent is a gpr_train parameter"
+                    .into(),
+            });
+        }
         check_gpr(&p.regressor)
     }
     fn run(p: &GprCvParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {

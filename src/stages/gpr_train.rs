@@ -57,6 +57,8 @@ crate::stage_params! {
         signal_variance: f64 = 1.0, unit "target units²";
         /// Initial noise variance v1.
         noise_variance: f64 = 0.1, unit "target units²";
+        /// Give each simulator episode a latent input (not in the seed): rows are grouped by table and `meta_rollout`, each group gets a scalar w with prior N(0, 1) as an extra GP input, fitted with the hyperparameters (MAP; see `gp::regression::fit_gpr_latent`). Disturbances that last an episode and change its dynamics (trunk mass, friction) then belong to the mean function instead of the noise; `rl_train` runs each model episode with the latent of a training episode drawn at random. Needs `se_ard_noise`.
+        episode_latent: bool = false, unit "";
         /// Seed of the random restarts, mixed with the pipeline seed (also lets a
         /// matrix over `seed` repeat a learning chain per seed).
         seed: u64 = 0, unit "";
@@ -67,7 +69,8 @@ pub struct GprTrain;
 
 impl Stage for GprTrain {
     const KIND: &'static str = "gpr_train";
-    const VERSION: u32 = 2;
+    // 3: episode_latent (models without it unchanged)
+    const VERSION: u32 = 3;
     const DOC: &'static str =
         "GP regression, one GP per target (ARD SE + noise): model, test predictions, RMSE/NLPD vs least squares";
     type Params = GprParams;
@@ -96,13 +99,17 @@ impl Stage for GprTrain {
     }
     fn run(p: &GprParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         let (features, x, ys) = read_regression_data(ctx.input_list("train"), p)?;
+        let groups = if p.episode_latent { Some(episode_groups(ctx.input_list("train"))?) } else { None };
         let test = match ctx.input_opt("test") {
             Some(tp) => Some(read_with(tp, &features, &p.targets)?),
             None => None,
         };
         let t0 = Instant::now();
-        let (model, mut m) =
-            fit_regressor(p, &features, &x, &ys, ctx.stream_seed(&format!("gpr_restarts/{}", p.seed)))?;
+        let seed = ctx.stream_seed(&format!("gpr_restarts/{}", p.seed));
+        let (mut model, mut m) = fit_regressor(p, &features, &x, &ys, seed)?;
+        if let Some(groups) = groups {
+            add_episode_latents(&mut model, &mut m, &ys, groups, seed)?;
+        }
         m.insert("fit_seconds".into(), t0.elapsed().as_secs_f64());
         m.insert("train_rows".into(), x.len() as f64);
         model.save(ctx.output("model")?)?;
@@ -155,6 +162,71 @@ pub(crate) fn check_gpr(p: &GprParams) -> Result<(), super::params::ParamError> 
     if let Some(t) = p.targets.iter().find(|t| p.features.contains(t)) {
         return err("features", format!("`{t}` is both a target and a feature"));
     }
+    if p.episode_latent && p.kernel != GprKernel::SeArdNoise {
+        return err("episode_latent", "episode latents need kernel = \"se_ard_noise\"".into());
+    }
+    Ok(())
+}
+
+/// Per row of the concatenated tables, its episode: one group per table and
+/// `meta_rollout` value, numbered in order of first appearance.
+fn episode_groups(paths: &[PathBuf]) -> anyhow::Result<Vec<usize>> {
+    let mut groups = Vec::new();
+    let mut ids: std::collections::HashMap<(usize, i64), usize> = Default::default();
+    for (t, path) in paths.iter().enumerate() {
+        let df = data::read_table(path)?;
+        let rollout = data::column_f64(&df, "meta_rollout", path)
+            .context("episode_latent groups rows by episode: each training table needs `meta_rollout`")?;
+        for r in rollout {
+            let next = ids.len();
+            groups.push(*ids.entry((t, r as i64)).or_insert(next));
+        }
+    }
+    Ok(groups)
+}
+
+/// Refits every target of `model` with one latent input per episode
+/// ([`crate::gp::regression::fit_gpr_latent`], started from its fitted
+/// kernel); metrics `latent_*` per target: LML (incl. the latents' prior),
+/// noise variance, the latent column's α, the latents' spread, evaluations.
+fn add_episode_latents(
+    model: &mut GprModel,
+    m: &mut Metrics,
+    ys: &[Vec<f64>],
+    groups: Vec<usize>,
+    seed: u64,
+) -> anyhow::Result<()> {
+    use crate::gp::regression::{fit_gpr_latent, with_latent};
+    let outputs = std::mem::take(&mut model.outputs);
+    for (t, o) in outputs.into_iter().enumerate() {
+        let yn: Vec<f64> = ys[t].iter().map(|v| (v - o.y_mean) / o.y_scale).collect();
+        let (kernel, post, w, rep) = fit_gpr_latent(
+            &model.x_train,
+            &yn,
+            &groups,
+            &o.kernel,
+            seed ^ (t as u64 + 1) << 32,
+            &HyperBounds::default(),
+        )
+        .with_context(|| format!("fitting target `{}` with episode latents", o.name))?;
+        let name = o.name.clone();
+        let d = model.x_train.d;
+        let n = yn.len();
+        m.insert(format!("latent_alpha_{name}"), kernel.theta[1 + d].exp());
+        m.insert(format!("latent_noise_variance_{name}"), kernel.noise_variance() * o.y_scale * o.y_scale);
+        let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
+        m.insert(
+            format!("latent_sd_{name}"),
+            (w.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / w.len().max(1) as f64).sqrt(),
+        );
+        m.insert(format!("latent_evaluations_{name}"), rep.evaluations as f64);
+        let x_aug = with_latent(&model.x_train, &groups, &w);
+        let tm = GprTargetModel::new(&name, kernel, &post, o.y_mean, o.y_scale, n).with_latent(w, x_aug);
+        m.insert(format!("latent_lml_{name}"), tm.lml);
+        model.outputs.push(tm);
+    }
+    m.insert("episodes".into(), groups.iter().max().map_or(0, |g| g + 1) as f64);
+    model.groups = groups;
     Ok(())
 }
 
@@ -241,8 +313,14 @@ pub(crate) fn fit_regressor(
         m.insert(format!("jitter_{name}"), post.jitter);
         outputs.push(tm);
     }
-    let model =
-        GprModel { features: features.to_vec(), targets: p.targets.clone(), standardizer: st, x_train: xs, outputs };
+    let model = GprModel {
+        features: features.to_vec(),
+        targets: p.targets.clone(),
+        standardizer: st,
+        x_train: xs,
+        outputs,
+        groups: Vec::new(),
+    };
     Ok((model, m))
 }
 

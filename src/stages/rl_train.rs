@@ -91,6 +91,8 @@ crate::stage_params! {
         episode_offsets: bool = false, unit "";
         /// End a model episode with the exit reward at a transition where, for some GP target, the model's own variance exceeds this many squared times its noise variance (not in the seed; none = never): keeps the actor where the model has data.
         uncertainty_exit: Option<f64> = None, unit "";
+        /// Scale of the GP's noise standard deviation when sampling model transitions (not in the seed; 1 = the seed's sampling, 0 = the mean dynamics plus the model's own uncertainty; see `rl::task::ModelEnv::with_noise_scale`).
+        model_noise: f64 = 1.0, unit "1";
         /// Seed of the learner's random streams (mixed with the pipeline seed).
         seed: u64 = 0, unit "";
         /// Learning iteration: each has its own random stream.
@@ -134,9 +136,9 @@ pub(crate) fn best_model_constant(
             let mut rng =
                 rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive_seed(seed, &format!("episode/{e}")));
             let mut x = starts[rng.random_range(0..starts.len())].clone();
-            let offsets = env.draw_offsets(&mut rng);
+            let episode = env.draw_episode(&mut rng);
             for _ in 0..sections {
-                let (xn, r, done) = env.step_in_episode(&x, u, &offsets, &mut rng);
+                let (xn, r, done) = env.step_in_episode(&x, u, &episode, &mut rng);
                 total += r;
                 if done {
                     break;
@@ -325,10 +327,18 @@ pub fn model_env<'m>(
     let exit = p.exit_reward.unwrap_or(p.task.model_exit_reward());
     let mut env = ModelEnv::new(model, p.task, lo, hi, p.margin, (u_lo, u_hi), exit)?;
     if p.episode_offsets {
+        if model.episode_count() > 0 {
+            anyhow::bail!(
+                "episode_offsets: the model already has per-episode latents (gpr_train episode_latent); use one or the other"
+            );
+        }
         env = env.with_episode_offsets(episode_offset_sd(model, data_paths)?);
     }
     if let Some(c) = p.uncertainty_exit {
         env = env.with_uncertainty_exit(c);
+    }
+    if p.model_noise != 1.0 {
+        env = env.with_noise_scale(p.model_noise);
     }
     Ok((env, data))
 }
@@ -420,6 +430,9 @@ impl Stage for RlTrain {
             if !(c.is_finite() && c > 0.0) {
                 return err("uncertainty_exit", format!("expected a positive ratio, got {c}"));
             }
+        }
+        if !(p.model_noise.is_finite() && p.model_noise >= 0.0) {
+            return err("model_noise", format!("model_noise must be a finite number ≥ 0, got {}", p.model_noise));
         }
         if let Some(a) = p.average_last {
             if !(0.0..=1.0).contains(&a) {
