@@ -65,6 +65,9 @@ pub struct AcParams {
     /// in units of this many degrees × section.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integral: Option<f64>,
+    /// The integral gain's start when there is no warm start (with `integral`); `None` = 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_ki: Option<f64>,
 }
 
 impl AcParams {
@@ -91,6 +94,7 @@ impl AcParams {
             start_u: None,
             linear: false,
             integral: None,
+            start_ki: None,
         }
     }
 }
@@ -344,6 +348,9 @@ pub fn train(
             if let Some(u) = p.start_u {
                 pol.w_mu.fill(u);
             }
+            if let (Some(ki), Some(_)) = (p.start_ki, &integral) {
+                *pol.w_lin.last_mut().expect("the integral gain is the last linear weight") = ki;
+            }
             (vec![0.0; n], pol)
         }
         Some(prev) => {
@@ -544,6 +551,7 @@ mod tests {
             start_u: None,
             linear: true,
             integral: None,
+            start_ki: None,
         };
         // One NGnet centre: the NGnet alone is a constant, so any feedback is the linear term's.
         let (pol, curve) = train(&mut Scalar, NgNet::new(vec![-1.0], vec![1.0], 1), None, &p, None, |_| {}).unwrap();
@@ -608,6 +616,7 @@ mod tests {
             start_u: None,
             linear: false,
             integral: Some(1.0),
+            start_ki: None,
         };
         let theta_d = crate::sim::stepping::SteppingConfig::default().theta_d;
         let net = || NgNet::new(vec![theta_d - 0.05], vec![theta_d + 0.05], 1);

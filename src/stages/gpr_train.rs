@@ -57,7 +57,7 @@ crate::stage_params! {
         signal_variance: f64 = 1.0, unit "target units²";
         /// Initial noise variance v1.
         noise_variance: f64 = 0.1, unit "target units²";
-        /// Give each simulator episode a latent input (not in the seed): rows are grouped by table and `meta_rollout`, each group gets a scalar w with prior N(0, 1) as an extra GP input, fitted with the hyperparameters (MAP; see `gp::regression::fit_gpr_latent`). Disturbances that last an episode and change its dynamics (trunk mass, friction) then belong to the mean function instead of the noise; `rl_train` runs each model episode with the latent of a training episode drawn at random. Needs `se_ard_noise`.
+        /// Give each simulator episode a latent input (not in the seed): rows are grouped by table and `meta_rollout`, each group gets a scalar w with prior N(0, 1) as an extra GP input, fitted with the hyperparameters (MAP; see `gp::regression::fit_gpr_latent`). Disturbances that last an episode and change its dynamics (trunk mass, friction) then belong to the mean function instead of the noise; `rl_train` runs each model episode with the latent of a training episode drawn at random. Needs `se_ard_noise`. The paper's stepping GPs use it (chosen on tuning seeds: pipelines/tune_latent.toml); its walking GPs do not (slower and falls there).
         episode_latent: bool = false, unit "";
         /// Seed of the random restarts, mixed with the pipeline seed (also lets a
         /// matrix over `seed` repeat a learning chain per seed).

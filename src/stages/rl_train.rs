@@ -43,13 +43,27 @@
 //! −0.042 [−0.072, −0.012] m/s), stepping 0.363° against 0.208° (paired Δ
 //! 0.154 [−0.162, 0.470]°: not separated on 5 seeds, and one seed's error
 //! grew), no falls either way.
+//!
+//! Stepping in the paper pipeline learns on a GP with a latent per episode
+//! (`gpr_train` `episode_latent`), samples the model without its noise
+//! (`model_noise = 0`: the per-episode disturbance is in the latent now),
+//! explores less (`sigma_max = 0.01`) and starts from the best constant-plus-
+//! integral law on the model (`start = "model_pi"`), all chosen on the tuning
+//! seeds in `pipelines/tune_latent.toml`: 0.082 / 0.068 / 0.066° at
+//! iterations 1–3 against 0.268 / 0.208 / 0.182° for the previous paper
+//! learner, lower on each of the 5 seeds. With the white-noise GP the same
+//! start picks gains near 0 and changes nothing (0.182°); with latents but
+//! the model-constant start the seeds split (0.133° at iteration 3: 0.06–
+//! 0.07° where the learned integral gain came out negative, 0.20–0.26°
+//! elsewhere). The actor-critic is local, and on the model its landscape in
+//! the integral gain is flat enough that it does not find the sign itself.
 
 use anyhow::Context;
 
 use super::stepping_rollouts::{read_policy, write_policy};
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
-use crate::rl::actor_critic::{state_box, train, AcParams, EpisodeStat, ModelStarts, PolicyFile};
+use crate::rl::actor_critic::{state_box, train, AcParams, EpisodeStat, Integral, ModelStarts, PolicyFile};
 use crate::rl::controller::{Controller, Policy};
 use crate::rl::model::{episode_offset_variance, load_model, TransitionModel};
 use crate::rl::ngnet::NgNet;
@@ -79,7 +93,7 @@ crate::stage_params! {
         exit_reward: Option<f64> = None, unit "1";
         /// Return the actor weights averaged over this fraction of the last episodes (Polyak–Ruppert; 0 = the last iterate, as in the seed; default 0.5 stepping, 0 walking).
         average_last: Option<f64> = None, unit "1";
-        /// Where the actor starts without `init` (with `init` it continues from that policy): `zero` (u = 0, the nominal pattern, as in the seed) or `model_constant` (the constant action with the best mean return on the GP model, from a grid over the data's action range; no simulator transitions; u = 0 if no constant has a finite return).
+        /// Where the actor starts without `init` (with `init` it continues from that policy): `zero` (u = 0, the nominal pattern, as in the seed) `model_constant` (the constant action with the best mean return on the GP model, from a grid over the data's action range; no simulator transitions; u = 0 if no constant has a finite return) or `model_pi` (with `integral`: the best constant plus integral gain on the model, the gain from a grid of 0.05 … −0.2).
         start: ActorStart = ActorStart::Zero, unit "";
         /// Add a linear term in the state to the actor's mean (u = NGnet + gains · state scaled to [−1, 1] over the NGnet box; not in the seed): a feedback gain that holds beyond the data box, where the NGnet flattens out.
         linear: bool = false, unit "";
@@ -108,36 +122,49 @@ pub struct RlTrain;
 pub enum ActorStart {
     Zero,
     ModelConstant,
+    /// The best constant-plus-integral law on the model (needs `integral`).
+    ModelPi,
 }
 
-/// Constants tried by [`best_model_constant`], and model episodes per constant.
+/// Constants tried by [`best_model_start`], and model episodes per candidate.
 const START_GRID: usize = 31;
 const START_EPISODES: usize = 40;
+/// Integral gains tried by `start = "model_pi"` (actor units: rad per
+/// `integral_unit_deg` × section of summed roll error), 0 included so the
+/// best constant stays a candidate.
+const START_KI: [f64; 9] = [0.05, 0.025, 0.0, -0.025, -0.05, -0.075, -0.1, -0.15, -0.2];
 
-/// The constant action with the highest mean return on the model: every
-/// constant of an even grid over `u_range` runs the same episodes (episode e
-/// draws its start state and model noise from its own stream, so an episode
-/// that ends early does not shift the others: common random numbers), so
-/// the comparison is between actions, not draws. The actor-critic is a
-/// local method; started at u = 0 it settles in the nearest basin of the
-/// model, which need not be the best one. `None` when no constant has a
-/// finite mean return.
-pub(crate) fn best_model_constant(
+/// The start with the highest mean return on the model, over an even grid
+/// of constants in `u_range` and, with `integral`, each gain of `kis` on the
+/// actor's integral feature (u = u₀ + k_i · feature, clamped). Every
+/// candidate runs the same episodes (episode e draws its start state and
+/// model noise from its own stream, so an episode that ends early does not
+/// shift the others: common random numbers), so the comparison is between
+/// laws, not draws. The actor-critic is a local method; started at u = 0 it
+/// settles in the nearest basin of the model, which need not be the best
+/// one. Returns (u₀, k_i); `None` when no candidate has a finite mean return.
+pub(crate) fn best_model_start(
     env: &ModelEnv,
     starts: &[Vec<f64>],
     u_range: (f64, f64),
     sections: usize,
     seed: u64,
-) -> Option<f64> {
+    integral: Option<(&Integral, &[f64])>,
+) -> Option<(f64, f64)> {
     use rand::{Rng, SeedableRng};
-    let score = |u: f64| -> f64 {
+    let score = |u0: f64, ki: f64| -> f64 {
         let mut total = 0.0;
         for e in 0..START_EPISODES {
             let mut rng =
                 rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive_seed(seed, &format!("episode/{e}")));
             let mut x = starts[rng.random_range(0..starts.len())].clone();
             let episode = env.draw_episode(&mut rng);
+            let mut sum = 0.0;
             for _ in 0..sections {
+                let u = match integral {
+                    Some((i, _)) => u0 + ki * i.feature(&mut sum, &x),
+                    None => u0,
+                };
                 let (xn, r, done) = env.step_in_episode(&x, u, &episode, &mut rng);
                 total += r;
                 if done {
@@ -148,14 +175,19 @@ pub(crate) fn best_model_constant(
         }
         total / START_EPISODES as f64
     };
-    let grid: Vec<f64> =
-        (0..START_GRID).map(|i| u_range.0 + (u_range.1 - u_range.0) * i as f64 / (START_GRID - 1) as f64).collect();
-    let scores: Vec<f64> = grid.iter().map(|&u| score(u)).collect();
+    let kis: &[f64] = integral.map_or(&[0.0], |(_, k)| k);
+    let candidates: Vec<(f64, f64)> = kis
+        .iter()
+        .flat_map(|&ki| {
+            (0..START_GRID).map(move |i| (u_range.0 + (u_range.1 - u_range.0) * i as f64 / (START_GRID - 1) as f64, ki))
+        })
+        .collect();
+    let scores: Vec<f64> = candidates.iter().map(|&(u, ki)| score(u, ki)).collect();
     // The first best among the finite scores, so ties resolve the same way every run.
-    (0..grid.len())
+    (0..candidates.len())
         .filter(|&i| scores[i].is_finite())
         .reduce(|b, i| if scores[i] > scores[b] { i } else { b })
-        .map(|i| grid[i])
+        .map(|i| candidates[i])
 }
 
 /// The actor-critic settings from a stage's parameters (shared with
@@ -352,11 +384,20 @@ pub(crate) fn train_on(
     tick: impl FnMut(usize),
 ) -> anyhow::Result<Trained> {
     let (env, data) = model_env(model, data_paths, p)?;
-    let start_u = match (init, p.start) {
+    let start_seed = crate::seed::derive_seed(seed, "start");
+    let (start_u, start_ki) = match (init, p.start) {
         (None, ActorStart::ModelConstant) => {
-            best_model_constant(&env, &data.starts, env.u_range, p.sections, crate::seed::derive_seed(seed, "start"))
+            (best_model_start(&env, &data.starts, env.u_range, p.sections, start_seed, None).map(|s| s.0), None)
         }
-        _ => None,
+        (None, ActorStart::ModelPi) => {
+            let (names, _) = ModelEnv::state_features(model, p.task)?;
+            let integral = Integral::for_task(p.task, &names, p.integral_unit_deg)
+                .context("start = \"model_pi\" needs a roll state to integrate")?;
+            let best =
+                best_model_start(&env, &data.starts, env.u_range, p.sections, start_seed, Some((&integral, &START_KI)));
+            (best.map(|s| s.0), best.map(|s| s.1))
+        }
+        _ => (None, None),
     };
     let ac = AcParams {
         episodes: p.episodes,
@@ -364,6 +405,7 @@ pub(crate) fn train_on(
         seed,
         average_last: p.average_last.unwrap_or(p.task.default_average_last()),
         start_u,
+        start_ki,
         linear: p.linear,
         integral: p.integral.then_some(p.integral_unit_deg),
         ..ac_params(p.task, p.gamma, p.alpha, p.beta, p.sigma_max, p.grid)
@@ -431,6 +473,9 @@ impl Stage for RlTrain {
                 return err("uncertainty_exit", format!("expected a positive ratio, got {c}"));
             }
         }
+        if p.start == ActorStart::ModelPi && !p.integral {
+            return err("start", "start = \"model_pi\" picks an integral gain: it needs integral = true".into());
+        }
         if !(p.model_noise.is_finite() && p.model_noise >= 0.0) {
             return err("model_noise", format!("model_noise must be a finite number ≥ 0, got {}", p.model_noise));
         }
@@ -461,6 +506,15 @@ impl Stage for RlTrain {
             train_on(model.as_ref(), ctx.input_list("data"), init.as_ref(), p, seed, |_| pb.inc(1))?;
         pb.finish_and_clear();
         let basis_functions = policy.net.len();
+        // Where the actor started (model_constant / model_pi) and the integral gain it ended with.
+        let facts: Vec<(String, f64)> = [
+            ("start_u_rad", policy.params.start_u),
+            ("start_integral_gain", policy.params.start_ki),
+            ("integral_gain", policy.integral.as_ref().and(policy.policy.w_lin.last().copied())),
+        ]
+        .into_iter()
+        .filter_map(|(k, v)| v.map(|v| (k.to_string(), v)))
+        .collect();
         write_policy(ctx, &Policy { sim_transitions: rows as u64, controller: Controller::ActorCritic(policy) })?;
         data::write_parquet(ctx.output("curve")?, &curve_table(&curve), &ctx.file_meta())
             .context("writing the learning curve")?;
@@ -477,6 +531,7 @@ impl Stage for RlTrain {
         for (t, sd) in model.targets().iter().zip(&episode_sd) {
             metrics.insert(format!("episode_offset_sd_{t}"), *sd);
         }
+        metrics.extend(facts);
         Ok(metrics)
     }
 }
@@ -552,15 +607,54 @@ mod tests {
         let range = (-0.15, 0.05);
         let env = ModelEnv::new(&m, Task::Stepping, vec![-1.0], vec![1.0], 0.0, range, -1.0).unwrap();
         let theta_d = SteppingConfig::default().theta_d;
-        let u = best_model_constant(&env, &[vec![theta_d]], range, 40, 3).unwrap();
+        let u = best_model_start(&env, &[vec![theta_d]], range, 40, 3, None).unwrap().0;
         let step = (range.1 - range.0) / (START_GRID - 1) as f64;
         assert!((u - theta_d / 4.0).abs() <= 0.5 * step + 1e-12, "chose {u}, closed form {}", theta_d / 4.0);
         // Started elsewhere, the same constant wins: over 40 sections the steady state outweighs the transient.
-        let u2 = best_model_constant(&env, &[vec![0.0], vec![-0.2]], range, 40, 3).unwrap();
+        let u2 = best_model_start(&env, &[vec![0.0], vec![-0.2]], range, 40, 3, None).unwrap().0;
         assert_eq!(u2, u);
         // A model that predicts NaN gives no start (the actor then starts at u = 0).
         let broken = LinearGaussian { a: vec![vec![f64::NAN, 2.0]], ..m.clone() };
         let env = ModelEnv::new(&broken, Task::Stepping, vec![-1.0], vec![1.0], 0.0, range, -1.0).unwrap();
-        assert_eq!(best_model_constant(&env, &[vec![theta_d]], range, 40, 3), None);
+        assert_eq!(best_model_start(&env, &[vec![theta_d]], range, 40, 3, None), None);
+    }
+
+    #[test]
+    fn the_model_pi_start_finds_an_integral_gain_where_episodes_have_persistent_offsets() {
+        // next_roll = 0.5 roll + 2 u + o(episode), o ~ N(0, 0.02²) for a whole episode: no
+        // constant cancels o, the integral term does, so the best start has a negative
+        // gain and a higher mean return than the best constant on the same episodes.
+        let m = roll_model(2.0, 0.02f64.powi(2) + 1e-8);
+        let range = (-0.15, 0.05);
+        let env = ModelEnv::new(&m, Task::Stepping, vec![-1.0], vec![1.0], 0.0, range, -1.0)
+            .unwrap()
+            .with_episode_offsets(vec![0.02]);
+        let theta_d = SteppingConfig::default().theta_d;
+        let integral = Integral::for_task(Task::Stepping, &["roll_rad".into()], 30.0).unwrap();
+        let (u0, ki) = best_model_start(&env, &[vec![theta_d]], range, 40, 3, Some((&integral, &START_KI))).unwrap();
+        assert!(ki < 0.0, "chose k_i = {ki}");
+        let (uc, kc) = best_model_start(&env, &[vec![theta_d]], range, 40, 3, None).unwrap();
+        assert_eq!(kc, 0.0);
+        // Both laws on the episodes best_model_start scored (same streams).
+        let mean_cost = |u0: f64, ki: f64| {
+            use rand::{Rng, SeedableRng};
+            let mut total = 0.0;
+            for e in 0..START_EPISODES {
+                let mut rng =
+                    rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive_seed(3, &format!("episode/{e}")));
+                let _ = rng.random_range(0..1usize);
+                let episode = env.draw_episode(&mut rng);
+                let (mut x, mut sum) = (vec![theta_d], 0.0);
+                for _ in 0..40 {
+                    let u = u0 + ki * integral.feature(&mut sum, &x);
+                    let (xn, r, _) = env.step_in_episode(&x, u, &episode, &mut rng);
+                    total -= r;
+                    x = xn;
+                }
+            }
+            total / START_EPISODES as f64
+        };
+        let (pi, constant) = (mean_cost(u0, ki), mean_cost(uc, 0.0));
+        assert!(pi < 0.5 * constant, "PI law cost {pi}, best constant {constant}");
     }
 }
