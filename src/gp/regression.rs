@@ -388,11 +388,8 @@ impl GprModel {
 
     /// Groups whose latents the targets carry (0 = none).
     pub fn episode_count(&self) -> usize {
-        if self.outputs.iter().any(|o| !o.latent.is_empty()) {
-            self.groups.iter().max().map_or(0, |g| g + 1)
-        } else {
-            0
-        }
+        // Every target with latents has one per group (checked by `load`).
+        self.outputs.iter().map(|o| o.latent.len()).max().unwrap_or(0)
     }
 
     /// [`GprModel::predict`] in training group `group`: targets with latents
@@ -402,18 +399,20 @@ impl GprModel {
     }
 
     fn predict_in(&self, z: &[f64], group: Option<usize>) -> Vec<(f64, f64)> {
-        let zs = self.standardizer.apply(z);
+        let mut zs = self.standardizer.apply(z);
+        let d = zs.len();
         self.outputs
             .iter()
             .map(|o| {
                 let l = o.l.as_ref().expect("GprModel::load or a fitted model provides the factor");
+                // A target with latents sees z with this episode's latent appended (one buffer for all targets).
                 let ks = match &o.x_aug {
                     Some(xa) => {
-                        let mut za = zs.clone();
-                        za.push(group.map_or(0.0, |g| o.latent[g]));
-                        o.kernel.cross(xa, &za)
+                        zs.truncate(d);
+                        zs.push(group.map_or(0.0, |g| o.latent[g]));
+                        o.kernel.cross(xa, &zs)
                     }
-                    None => o.kernel.cross(&self.x_train, &zs),
+                    None => o.kernel.cross(&self.x_train, &zs[..d]),
                 };
                 let mean = dot(&ks, &o.alpha);
                 let mut v = ks;

@@ -225,8 +225,8 @@ fn add_episode_latents(
         m.insert(format!("latent_lml_{name}"), tm.lml);
         model.outputs.push(tm);
     }
-    m.insert("episodes".into(), groups.iter().max().map_or(0, |g| g + 1) as f64);
     model.groups = groups;
+    m.insert("episodes".into(), model.episode_count() as f64);
     Ok(())
 }
 

@@ -151,30 +151,8 @@ pub(crate) fn best_model_start(
     seed: u64,
     integral: Option<(&Integral, &[f64])>,
 ) -> Option<(f64, f64)> {
-    use rand::{Rng, SeedableRng};
-    let score = |u0: f64, ki: f64| -> f64 {
-        let mut total = 0.0;
-        for e in 0..START_EPISODES {
-            let mut rng =
-                rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive_seed(seed, &format!("episode/{e}")));
-            let mut x = starts[rng.random_range(0..starts.len())].clone();
-            let episode = env.draw_episode(&mut rng);
-            let mut sum = 0.0;
-            for _ in 0..sections {
-                let u = match integral {
-                    Some((i, _)) => u0 + ki * i.feature(&mut sum, &x),
-                    None => u0,
-                };
-                let (xn, r, done) = env.step_in_episode(&x, u, &episode, &mut rng);
-                total += r;
-                if done {
-                    break;
-                }
-                x = xn;
-            }
-        }
-        total / START_EPISODES as f64
-    };
+    let law = integral.map(|(i, _)| i);
+    let score = |u0: f64, ki: f64| model_return(env, starts, sections, seed, law, u0, ki);
     let kis: &[f64] = integral.map_or(&[0.0], |(_, k)| k);
     let candidates: Vec<(f64, f64)> = kis
         .iter()
@@ -188,6 +166,39 @@ pub(crate) fn best_model_start(
         .filter(|&i| scores[i].is_finite())
         .reduce(|b, i| if scores[i] > scores[b] { i } else { b })
         .map(|i| candidates[i])
+}
+
+/// Mean return over [`START_EPISODES`] model episodes of u = u₀ + k_i ·
+/// (integral feature) (u = u₀ without `integral`). Episode e draws its start
+/// and model noise from its own stream of `seed`, so every law scored with
+/// one seed meets the same episodes.
+fn model_return(
+    env: &ModelEnv,
+    starts: &[Vec<f64>],
+    sections: usize,
+    seed: u64,
+    integral: Option<&Integral>,
+    u0: f64,
+    ki: f64,
+) -> f64 {
+    use rand::{Rng, SeedableRng};
+    let mut total = 0.0;
+    for e in 0..START_EPISODES {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive_seed(seed, &format!("episode/{e}")));
+        let mut x = starts[rng.random_range(0..starts.len())].clone();
+        let episode = env.draw_episode(&mut rng);
+        let mut sum = 0.0;
+        for _ in 0..sections {
+            let u = integral.map_or(u0, |i| u0 + ki * i.feature(&mut sum, &x));
+            let (xn, r, done) = env.step_in_episode(&x, u, &episode, &mut rng);
+            total += r;
+            if done {
+                break;
+            }
+            x = xn;
+        }
+    }
+    total / START_EPISODES as f64
 }
 
 /// The actor-critic settings from a stage's parameters (shared with
@@ -390,8 +401,7 @@ pub(crate) fn train_on(
             (best_model_start(&env, &data.starts, env.u_range, p.sections, start_seed, None).map(|s| s.0), None)
         }
         (None, ActorStart::ModelPi) => {
-            let (names, _) = ModelEnv::state_features(model, p.task)?;
-            let integral = Integral::for_task(p.task, &names, p.integral_unit_deg)
+            let integral = Integral::for_task(p.task, &env.state_names, p.integral_unit_deg)
                 .context("start = \"model_pi\" needs a roll state to integrate")?;
             let best =
                 best_model_start(&env, &data.starts, env.u_range, p.sections, start_seed, Some((&integral, &START_KI)));
@@ -635,26 +645,9 @@ mod tests {
         assert!(ki < 0.0, "chose k_i = {ki}");
         let (uc, kc) = best_model_start(&env, &[vec![theta_d]], range, 40, 3, None).unwrap();
         assert_eq!(kc, 0.0);
-        // Both laws on the episodes best_model_start scored (same streams).
-        let mean_cost = |u0: f64, ki: f64| {
-            use rand::{Rng, SeedableRng};
-            let mut total = 0.0;
-            for e in 0..START_EPISODES {
-                let mut rng =
-                    rand_chacha::ChaCha8Rng::seed_from_u64(crate::seed::derive_seed(3, &format!("episode/{e}")));
-                let _ = rng.random_range(0..1usize);
-                let episode = env.draw_episode(&mut rng);
-                let (mut x, mut sum) = (vec![theta_d], 0.0);
-                for _ in 0..40 {
-                    let u = u0 + ki * integral.feature(&mut sum, &x);
-                    let (xn, r, _) = env.step_in_episode(&x, u, &episode, &mut rng);
-                    total -= r;
-                    x = xn;
-                }
-            }
-            total / START_EPISODES as f64
-        };
-        let (pi, constant) = (mean_cost(u0, ki), mean_cost(uc, 0.0));
+        // Both laws on the episodes best_model_start scored (same seed, same streams).
+        let cost = |u0: f64, ki: f64| -model_return(&env, &[vec![theta_d]], 40, 3, Some(&integral), u0, ki);
+        let (pi, constant) = (cost(u0, ki), cost(uc, 0.0));
         assert!(pi < 0.5 * constant, "PI law cost {pi}, best constant {constant}");
     }
 }
