@@ -27,6 +27,51 @@ pub fn par() -> Par {
     }
 }
 
+/// Defines `pub fn $name` to run its body compiled for AVX where the CPU
+/// has it, and `$baseline`, the same body compiled for baseline x86-64
+/// (SSE2). The release build targets the baseline so that the binary runs on
+/// any x86-64, which leaves these loops two values wide; with AVX they are
+/// four wide. Rust never fuses a multiply and an add into an FMA on its own,
+/// and AVX alone has no FMA, so both builds do the same floating-point
+/// operations in the same order: the same bits (tested), only wider vectors.
+macro_rules! avx_dispatch {
+    ($(#[$meta:meta])* pub fn $name:ident / $baseline:ident ($($arg:ident: $ty:ty),*) $(-> $ret:ty)? $body:block) => {
+        /// The baseline build of the function of the same name without the suffix.
+        #[inline(always)]
+        pub(crate) fn $baseline($($arg: $ty),*) $(-> $ret)? $body
+
+        $(#[$meta])*
+        pub fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx")]
+                fn avx($($arg: $ty),*) $(-> $ret)? {
+                    $baseline($($arg),*)
+                }
+                if avx_enabled() {
+                    // SAFETY: the CPU has AVX (`avx_enabled` checked it).
+                    return unsafe { avx($($arg),*) };
+                }
+            }
+            $baseline($($arg),*)
+        }
+    };
+}
+
+/// Whether [`avx_dispatch`] functions take their AVX build: the CPU has AVX
+/// and `GAITLAB_SIMD` is not `baseline` (the switch for comparing the two
+/// builds' speed; their results are the same). Decided once per process.
+pub fn avx_enabled() -> bool {
+    static ENABLED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ENABLED.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        let has = std::arch::is_x86_feature_detected!("avx");
+        #[cfg(not(target_arch = "x86_64"))]
+        let has = false;
+        has && std::env::var("GAITLAB_SIMD").map_or(true, |v| v != "baseline")
+    })
+}
+
 /// Jitter steps tried, relative to the mean diagonal: 0, then 1e-10 … 1e-2.
 const JITTER: [f64; 10] = [0.0, 1e-10, 1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2];
 
@@ -143,47 +188,51 @@ pub fn half_log_det(l: &Mat<f64>) -> f64 {
     (0..l.nrows()).map(|i| l[(i, i)].ln()).fold(0.0, |s, v| s + v)
 }
 
-/// Solves L x = b in place (L lower, column-major: axpy with contiguous columns).
-pub fn solve_lower(l: &Mat<f64>, b: &mut [f64]) {
-    let n = l.nrows();
-    for j in 0..n {
-        let col = l.col_as_slice(j);
-        b[j] /= col[j];
-        let xj = b[j];
-        for i in j + 1..n {
-            b[i] -= col[i] * xj;
+avx_dispatch! {
+    /// Solves L x = b in place (L lower, column-major: axpy with contiguous columns).
+    pub fn solve_lower / solve_lower_baseline(l: &Mat<f64>, b: &mut [f64]) {
+        let n = l.nrows();
+        for j in 0..n {
+            let col = l.col_as_slice(j);
+            b[j] /= col[j];
+            let xj = b[j];
+            for (bi, ci) in b[j + 1..n].iter_mut().zip(&col[j + 1..n]) {
+                *bi -= ci * xj;
+            }
         }
     }
 }
 
-/// Solves L X = B for `m` right-hand sides at once, B stored by rows (row i
-/// holds entry i of every right-hand side, `b.len() = n·m`). Each right-hand
-/// side gets exactly the arithmetic of [`solve_lower`] in the same order, so
-/// the results are bit for bit those of solving one at a time; but L is read
-/// once per batch instead of once per right-hand side (at n = 2000 a solve
-/// alone streams 16 MB of L, more than the cache keeps), and the update of a
-/// row runs over contiguous values.
-pub fn solve_lower_rows(l: &Mat<f64>, b: &mut [f64], m: usize) {
-    let n = l.nrows();
-    assert_eq!(b.len(), n * m, "solve_lower_rows: {} values for {n} rows of {m}", b.len());
-    match m {
-        0 => return,
-        // One right-hand side (the supervisor's one-point queries): the same
-        // operations in `solve_lower`'s loop, which the row-wise loop below
-        // would run one value at a time, several times slower.
-        1 => return solve_lower(l, b),
-        _ => {}
-    }
-    for j in 0..n {
-        let col = l.col_as_slice(j);
-        let (head, tail) = b.split_at_mut((j + 1) * m);
-        let xj = &mut head[j * m..];
-        for x in xj.iter_mut() {
-            *x /= col[j];
+avx_dispatch! {
+    /// Solves L X = B for `m` right-hand sides at once, B stored by rows (row i
+    /// holds entry i of every right-hand side, `b.len() = n·m`). Each right-hand
+    /// side gets exactly the arithmetic of [`solve_lower`] in the same order, so
+    /// the results are bit for bit those of solving one at a time; but L is read
+    /// once per batch instead of once per right-hand side (at n = 2000 a solve
+    /// alone streams 16 MB of L, more than the cache keeps), and the update of a
+    /// row runs over contiguous values.
+    pub fn solve_lower_rows / solve_lower_rows_baseline(l: &Mat<f64>, b: &mut [f64], m: usize) {
+        let n = l.nrows();
+        assert_eq!(b.len(), n * m, "solve_lower_rows: {} values for {n} rows of {m}", b.len());
+        match m {
+            0 => return,
+            // One right-hand side (the supervisor's one-point queries): the same
+            // operations in `solve_lower`'s loop, which the row-wise loop below
+            // would run one value at a time, several times slower.
+            1 => return solve_lower(l, b),
+            _ => {}
         }
-        for (row, &lij) in tail.chunks_exact_mut(m).zip(&col[j + 1..]) {
-            for (r, x) in row.iter_mut().zip(xj.iter()) {
-                *r -= lij * x;
+        for j in 0..n {
+            let col = l.col_as_slice(j);
+            let (head, tail) = b.split_at_mut((j + 1) * m);
+            let xj = &mut head[j * m..];
+            for x in xj.iter_mut() {
+                *x /= col[j];
+            }
+            for (row, &lij) in tail.chunks_exact_mut(m).zip(&col[j + 1..]) {
+                for (r, x) in row.iter_mut().zip(xj.iter()) {
+                    *r -= lij * x;
+                }
             }
         }
     }
@@ -426,23 +475,25 @@ pub fn mat_t_vec(a: MatRef<'_, f64>, x: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// a·b summed in eight interleaved partial sums (element i into sum i mod 8,
-/// the sums then added pairwise, the tail last): a fixed order, so the
-/// result does not depend on the thread count, but one the compiler can
-/// vectorise, unlike [`dot`]'s single running sum (about a tenth of a
-/// Laplace fit at n = 1000 went to the matrix–vector products).
-pub fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (ha, ta) = a[..n].split_at(n - n % 8);
-    let (hb, tb) = b[..n].split_at(n - n % 8);
-    let mut acc = [0.0f64; 8];
-    for (ca, cb) in ha.chunks_exact(8).zip(hb.chunks_exact(8)) {
-        for l in 0..8 {
-            acc[l] += ca[l] * cb[l];
+avx_dispatch! {
+    /// a·b summed in eight interleaved partial sums (element i into sum i mod 8,
+    /// the sums then added pairwise, the tail last): a fixed order, so the
+    /// result does not depend on the thread count, but one the compiler can
+    /// vectorise, unlike [`dot`]'s single running sum (about a tenth of a
+    /// Laplace fit at n = 1000 went to the matrix–vector products).
+    pub fn dot_lanes / dot_lanes_baseline(a: &[f64], b: &[f64]) -> f64 {
+        let n = a.len().min(b.len());
+        let (ha, ta) = a[..n].split_at(n - n % 8);
+        let (hb, tb) = b[..n].split_at(n - n % 8);
+        let mut acc = [0.0f64; 8];
+        for (ca, cb) in ha.chunks_exact(8).zip(hb.chunks_exact(8)) {
+            for l in 0..8 {
+                acc[l] += ca[l] * cb[l];
+            }
         }
+        let s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+        s + ta.iter().zip(tb).map(|(x, y)| x * y).sum::<f64>()
     }
-    let s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    s + ta.iter().zip(tb).map(|(x, y)| x * y).sum::<f64>()
 }
 
 /// y = A x with rows in parallel blocks, each summing over columns in order.
@@ -475,6 +526,32 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 pub(crate) mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn avx_and_baseline_builds_give_the_same_bits() {
+        // On a CPU without AVX (or with GAITLAB_SIMD=baseline) both sides are
+        // the baseline build and this holds trivially.
+        let n = 301;
+        let mut l = random_spd(n, 11);
+        chol_in_place(&mut l, "test").unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let b: Vec<f64> = (0..n * 3).map(|_| rng.random::<f64>() - 0.5).collect();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+        let (mut x, mut y) = (b[..n].to_vec(), b[..n].to_vec());
+        solve_lower(&l, &mut x);
+        solve_lower_baseline(&l, &mut y);
+        assert_eq!(bits(&x), bits(&y));
+        let (mut x, mut y) = (b.clone(), b.clone());
+        solve_lower_rows(&l, &mut x, 3);
+        solve_lower_rows_baseline(&l, &mut y, 3);
+        assert_eq!(bits(&x), bits(&y));
+        for len in [0, 7, 8, 9, 301] {
+            assert_eq!(
+                dot_lanes(&b[..len], &b[n..n + len]).to_bits(),
+                dot_lanes_baseline(&b[..len], &b[n..n + len]).to_bits()
+            );
+        }
+    }
 
     #[test]
     fn batched_lower_solves_equal_single_solves_bit_for_bit() {
