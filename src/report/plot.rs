@@ -12,6 +12,7 @@
 //! charts over named categories. Each returns the SVG text.
 
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
 use super::contour::Segment;
@@ -64,6 +65,10 @@ impl Series {
     }
 }
 
+/// Reference lines' (dash, gap, grey level): distinct patterns, so that
+/// several baselines in one plot can be told apart in print as on screen.
+const HLINE_STYLES: [(i32, i32, u8); 4] = [(10, 4, 40), (3, 3, 70), (14, 4, 110), (6, 2, 140)];
+
 /// An x–y plot.
 #[derive(Debug, Clone, Default)]
 pub struct XyPlot {
@@ -71,7 +76,7 @@ pub struct XyPlot {
     pub x_label: String,
     pub y_label: String,
     pub series: Vec<Series>,
-    /// Horizontal reference lines (y, legend name), drawn grey.
+    /// Horizontal reference lines (y, legend name), drawn grey, each with its own dash pattern.
     pub hlines: Vec<(f64, String)>,
     /// Fixed ranges; `None` = the data range with a margin.
     pub x_range: Option<(f64, f64)>,
@@ -189,13 +194,17 @@ pub fn xy_svg(p: &XyPlot) -> Result<String, ReportError> {
                     .map_err(|x| e(&x))?;
             }
         }
-        for (y, name) in &p.hlines {
-            let grey = RGBColor(90, 90, 90);
+        for (i, (y, name)) in p.hlines.iter().enumerate() {
+            // One dash pattern and shade per line, the legend sample drawn the same way.
+            let (dash, gap, shade) = HLINE_STYLES[i % HLINE_STYLES.len()];
+            let grey = RGBColor(shade, shade, shade);
             chart
-                .draw_series(DashedLineSeries::new(vec![(xr.0, *y), (xr.1, *y)], 8, 5, grey.stroke_width(2)))
+                .draw_series(DashedLineSeries::new(vec![(xr.0, *y), (xr.1, *y)], dash, gap, grey.stroke_width(2)))
                 .map_err(|x| e(&x))?
                 .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], grey.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 24, y)], dash.min(8), gap.min(4), grey.stroke_width(2))
+                });
         }
         for s in &p.series {
             let c = colour(s.colour);

@@ -385,7 +385,7 @@ fn study(b: &mut Builder<'_>, task: Task) -> Result<(), ReportError> {
         b.para(
             "Sample efficiency: the disturbed metric against the simulator transitions each learner used \
              (GP-model learner: its rollouts; model-free: its own interaction), mean over learner seeds with the \
-             95 % interval shaded; grey lines: the hand-made baselines on the same episodes.",
+             95 % interval shaded; grey dashed lines, one pattern each (named in the legend): the hand-made baselines on the same episodes.",
         );
         b.figure(&format!("{}_sample_efficiency.svg", task.name()), "sample efficiency", plot::xy_svg(&plot)?);
     }
