@@ -39,18 +39,29 @@ pub fn gpr_lml(
     y: &[f64],
     with_grad: bool,
 ) -> Result<(GprPosterior, Option<Vec<f64>>), GpError> {
-    gpr_lml_kinv(kernel, x, y, with_grad).map(|(p, g)| (p, g.map(|g| g.0)))
+    gpr_lml_kinv(kernel, x, y, with_grad).map(|(p, g)| (p, g.map(|g| g.grad)))
 }
 
-/// [`gpr_lml`] that also returns the (K + σn²I)⁻¹ its gradient was computed with.
+/// The gradient of [`gpr_lml`] with what it was computed from.
+struct LmlGradient {
+    grad: Vec<f64>,
+    /// (K + σn²I)⁻¹.
+    kinv: Mat<f64>,
+    /// K + σn²I (a copy taken before the factorisation).
+    gram: Mat<f64>,
+}
+
+/// [`gpr_lml`] that also returns the inverse and the Gram matrix its gradient was computed with.
 fn gpr_lml_kinv(
     kernel: &Kernel,
     x: &Inputs,
     y: &[f64],
     with_grad: bool,
-) -> Result<(GprPosterior, Option<(Vec<f64>, Mat<f64>)>), GpError> {
+) -> Result<(GprPosterior, Option<LmlGradient>), GpError> {
     let n = x.n;
-    let mut l = kernel.gram(x);
+    let gram = kernel.gram(x);
+    // The gradient's caller may need K itself: keep a copy only then.
+    let (mut l, gram) = if with_grad { (gram.clone(), Some(gram)) } else { (gram, None) };
     let jitter = chol_in_place(&mut l, "regression covariance K + noise")?;
     let mut alpha = y.to_vec();
     solve_lower(&l, &mut alpha);
@@ -62,8 +73,8 @@ fn gpr_lml_kinv(
     let grad = if with_grad {
         let kinv = inverse_from_chol(&l);
         let c = kernel.contract(x, Some(kinv.as_ref()), &[&alpha]);
-        let g = (0..kernel.theta.len()).map(|j| 0.5 * dot(&alpha, &c.products[j][0]) - 0.5 * c.trace[j]).collect();
-        Some((g, kinv))
+        let grad = (0..kernel.theta.len()).map(|j| 0.5 * dot(&alpha, &c.products[j][0]) - 0.5 * c.trace[j]).collect();
+        Some(LmlGradient { grad, kinv, gram: gram.expect("kept with the gradient") })
     } else {
         None
     };
@@ -169,8 +180,7 @@ fn latent_objective(
     let kernel = Kernel { kind, theta: theta.to_vec() };
     let xa = with_latent(x, groups, w);
     let (post, grad) = gpr_lml_kinv(&kernel, &xa, y, true)?;
-    let (g_theta, kinv) = grad.expect("asked for the gradient");
-    let k = kernel.gram(&xa);
+    let LmlGradient { grad: g_theta, kinv, gram: k } = grad.expect("asked for the gradient");
     let c = x.d;
     let alpha_c = theta[1 + c].exp();
     let n = x.n;
@@ -179,6 +189,7 @@ fn latent_objective(
         let zi = xa.data[i * (c + 1) + c];
         let mut s = 0.0;
         for j in 0..n {
+            // K's noise is on the diagonal only, where zi − zj = 0.
             let a = post.alpha[i] * post.alpha[j] - kinv[(i, j)];
             s += a * k[(i, j)] * (zi - xa.data[j * (c + 1) + c]);
         }
