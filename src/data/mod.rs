@@ -378,6 +378,25 @@ pub fn column_f64(df: &Frame, name: &str, path: &Path) -> Result<Vec<f64>, DataE
 }
 
 /// Names of the numeric (or boolean) columns of `df`, in table order.
+/// Numbers simulator episodes in order of first appearance: an episode is a
+/// table (its index among the tables read) and a `meta_rollout` value, the
+/// grouping by episode that the learning stages share.
+#[derive(Debug, Default)]
+pub struct EpisodeIds(std::collections::HashMap<(usize, i64), usize>);
+
+impl EpisodeIds {
+    /// The number of the episode of a row of table `table` with `meta_rollout` = `rollout`.
+    pub fn id(&mut self, table: usize, rollout: f64) -> usize {
+        let next = self.0.len();
+        *self.0.entry((table, rollout as i64)).or_insert(next)
+    }
+
+    /// Episodes numbered so far.
+    pub fn count(&self) -> usize {
+        self.0.len()
+    }
+}
+
 pub fn numeric_columns(df: &Frame) -> Vec<String> {
     df.numeric_columns()
 }

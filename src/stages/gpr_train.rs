@@ -172,15 +172,12 @@ pub(crate) fn check_gpr(p: &GprParams) -> Result<(), super::params::ParamError> 
 /// `meta_rollout` value, numbered in order of first appearance.
 fn episode_groups(paths: &[PathBuf]) -> anyhow::Result<Vec<usize>> {
     let mut groups = Vec::new();
-    let mut ids: std::collections::HashMap<(usize, i64), usize> = Default::default();
+    let mut ids = data::EpisodeIds::default();
     for (t, path) in paths.iter().enumerate() {
         let df = data::read_table(path)?;
         let rollout = data::column_f64(&df, "meta_rollout", path)
             .context("episode_latent groups rows by episode: each training table needs `meta_rollout`")?;
-        for r in rollout {
-            let next = ids.len();
-            groups.push(*ids.entry((t, r as i64)).or_insert(next));
-        }
+        groups.extend(rollout.into_iter().map(|r| ids.id(t, r)));
     }
     Ok(groups)
 }

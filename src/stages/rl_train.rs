@@ -305,8 +305,8 @@ pub fn training_data(paths: &[std::path::PathBuf], names: &[String]) -> anyhow::
 pub fn episode_offset_sd(model: &dyn TransitionModel, paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<f64>> {
     let targets = model.targets();
     let (mut z, mut y, mut group) = (Vec::new(), Vec::new(), Vec::new());
-    let mut next_group = 0usize;
-    for path in paths {
+    let mut ids = data::EpisodeIds::default();
+    for (t, path) in paths.iter().enumerate() {
         let (df, fell) = read_with_falls(path)?;
         let n = df.height();
         let rollout = data::column_f64(&df, "meta_rollout", path)
@@ -315,21 +315,16 @@ pub fn episode_offset_sd(model: &dyn TransitionModel, paths: &[std::path::PathBu
             Ok(names.iter().map(|c| data::column_f64(&df, c, path)).collect::<Result<_, _>>()?)
         };
         let (zc, yc) = (read(model.features())?, read(targets)?);
-        let mut ids: std::collections::BTreeMap<i64, usize> = Default::default();
         for i in (0..n).filter(|&i| fell[i] == 0.0) {
-            let g = *ids.entry(rollout[i] as i64).or_insert_with(|| {
-                next_group += 1;
-                next_group - 1
-            });
+            group.push(ids.id(t, rollout[i]));
             z.push(zc.iter().map(|c| c[i]).collect::<Vec<f64>>());
             y.push(yc.iter().map(|c| c[i]).collect::<Vec<f64>>());
-            group.push(g);
         }
     }
     let res = model.group_residuals(&z, &y, &group);
     Ok((0..targets.len())
         .map(|t| {
-            let mut groups = vec![Vec::new(); next_group];
+            let mut groups = vec![Vec::new(); ids.count()];
             for (r, g) in res.iter().zip(&group) {
                 groups[*g].push(r[t]);
             }
