@@ -377,7 +377,6 @@ pub fn column_f64(df: &Frame, name: &str, path: &Path) -> Result<Vec<f64>, DataE
     df.f64(name, path)
 }
 
-/// Names of the numeric (or boolean) columns of `df`, in table order.
 /// Numbers simulator episodes in order of first appearance: an episode is a
 /// table (its index among the tables read) and a `meta_rollout` value, the
 /// grouping by episode that the learning stages share.
@@ -397,6 +396,7 @@ impl EpisodeIds {
     }
 }
 
+/// Names of the numeric (or boolean) columns of `df`, in table order.
 pub fn numeric_columns(df: &Frame) -> Vec<String> {
     df.numeric_columns()
 }

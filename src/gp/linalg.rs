@@ -531,6 +531,14 @@ pub(crate) mod tests {
     fn avx_and_baseline_builds_give_the_same_bits() {
         // On a CPU without AVX (or with GAITLAB_SIMD=baseline) both sides are
         // the baseline build and this holds trivially.
+        #[cfg(target_arch = "x86_64")]
+        if std::env::var_os("GAITLAB_SIMD").is_none() {
+            assert_eq!(
+                avx_enabled(),
+                std::arch::is_x86_feature_detected!("avx"),
+                "the AVX build is taken where it can be"
+            );
+        }
         let n = 301;
         let mut l = random_spd(n, 11);
         chol_in_place(&mut l, "test").unwrap();
@@ -541,9 +549,11 @@ pub(crate) mod tests {
         solve_lower(&l, &mut x);
         solve_lower_baseline(&l, &mut y);
         assert_eq!(bits(&x), bits(&y));
-        let (mut x, mut y) = (b.clone(), b.clone());
-        solve_lower_rows(&l, &mut x, 3);
-        solve_lower_rows_baseline(&l, &mut y, 3);
+        // 9 right-hand sides: two full 4-wide vectors and a tail per row.
+        let b9: Vec<f64> = (0..n * 9).map(|_| rng.random::<f64>() - 0.5).collect();
+        let (mut x, mut y) = (b9.clone(), b9);
+        solve_lower_rows(&l, &mut x, 9);
+        solve_lower_rows_baseline(&l, &mut y, 9);
         assert_eq!(bits(&x), bits(&y));
         for len in [0, 7, 8, 9, 301] {
             assert_eq!(

@@ -39,7 +39,7 @@ pub fn gpr_lml(
     y: &[f64],
     with_grad: bool,
 ) -> Result<(GprPosterior, Option<Vec<f64>>), GpError> {
-    gpr_lml_kinv(kernel, x, y, with_grad).map(|(p, g)| (p, g.map(|g| g.grad)))
+    gpr_lml_kinv(kernel, x, y, with_grad, false).map(|(p, g)| (p, g.map(|g| g.grad)))
 }
 
 /// The gradient of [`gpr_lml`] with what it was computed from.
@@ -47,21 +47,23 @@ struct LmlGradient {
     grad: Vec<f64>,
     /// (K + σn²I)⁻¹.
     kinv: Mat<f64>,
-    /// K + σn²I (a copy taken before the factorisation).
-    gram: Mat<f64>,
+    /// K + σn²I (a copy taken before the factorisation), if asked for.
+    gram: Option<Mat<f64>>,
 }
 
-/// [`gpr_lml`] that also returns the inverse and the Gram matrix its gradient was computed with.
+/// [`gpr_lml`] that also returns the inverse its gradient was computed with
+/// and, with `keep_gram`, the Gram matrix.
 fn gpr_lml_kinv(
     kernel: &Kernel,
     x: &Inputs,
     y: &[f64],
     with_grad: bool,
+    keep_gram: bool,
 ) -> Result<(GprPosterior, Option<LmlGradient>), GpError> {
     let n = x.n;
     let gram = kernel.gram(x);
-    // The gradient's caller may need K itself: keep a copy only then.
-    let (mut l, gram) = if with_grad { (gram.clone(), Some(gram)) } else { (gram, None) };
+    let keep = with_grad && keep_gram;
+    let (mut l, gram) = if keep { (gram.clone(), Some(gram)) } else { (gram, None) };
     let jitter = chol_in_place(&mut l, "regression covariance K + noise")?;
     let mut alpha = y.to_vec();
     solve_lower(&l, &mut alpha);
@@ -74,7 +76,7 @@ fn gpr_lml_kinv(
         let kinv = inverse_from_chol(&l);
         let c = kernel.contract(x, Some(kinv.as_ref()), &[&alpha]);
         let grad = (0..kernel.theta.len()).map(|j| 0.5 * dot(&alpha, &c.products[j][0]) - 0.5 * c.trace[j]).collect();
-        Some(LmlGradient { grad, kinv, gram: gram.expect("kept with the gradient") })
+        Some(LmlGradient { grad, kinv, gram })
     } else {
         None
     };
@@ -179,8 +181,9 @@ fn latent_objective(
     let (theta, w) = params.split_at(np);
     let kernel = Kernel { kind, theta: theta.to_vec() };
     let xa = with_latent(x, groups, w);
-    let (post, grad) = gpr_lml_kinv(&kernel, &xa, y, true)?;
-    let LmlGradient { grad: g_theta, kinv, gram: k } = grad.expect("asked for the gradient");
+    let (post, grad) = gpr_lml_kinv(&kernel, &xa, y, true, true)?;
+    let LmlGradient { grad: g_theta, kinv, gram } = grad.expect("asked for the gradient");
+    let k = gram.expect("asked for the Gram matrix");
     let c = x.d;
     let alpha_c = theta[1 + c].exp();
     let n = x.n;

@@ -203,7 +203,9 @@ pub fn xy_svg(p: &XyPlot) -> Result<String, ReportError> {
                 .map_err(|x| e(&x))?
                 .label(name.clone())
                 .legend(move |(x, y)| {
-                    DashedPathElement::new(vec![(x, y), (x + 24, y)], dash.min(8), gap.min(4), grey.stroke_width(2))
+                    // Two periods of the pattern, so the sample shows it whole.
+                    let len = (2 * (dash + gap)).max(24);
+                    DashedPathElement::new(vec![(x, y), (x + len, y)], dash, gap, grey.stroke_width(2))
                 });
         }
         for s in &p.series {

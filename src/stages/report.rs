@@ -42,7 +42,7 @@ impl Stage for Report {
     // v8: the tuning section's validation table for gait_tune stages scored on courses.
     // v9: the learning study's hand-made PI baseline (pi_feedback): its row, its line in the figures, the learner's position against it.
     // v10: the learner-settings table compares each setting with the best of its own policy_kind.
-    // v11: the reference lines of the x–y figures (the sample-efficiency baselines) each have their own dash pattern and grey.
+    // v11: the reference lines of the x–y figures (the sample-efficiency baselines; the stepping θ_d line) each have their own dash pattern and grey.
     const VERSION: u32 = 11;
     const DOC: &'static str = "Markdown tables and SVG figures of the wired results (seed 001 Table 1, stair regions, calibration, supervisor, gait tuning, seed 000 Figs. 12–13)";
     type Params = ReportParams;
