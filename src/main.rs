@@ -281,8 +281,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             let _lock = lock(&dirs)?;
             let (binary_commit, binary_dirty) = tracker::build_commit();
             let git_commit = tracker::git_commit(&ws);
-            // only a binary built from uncommitted sources needs the workspace's diff
-            let same = binary_dirty && tracker::same_changes_as_build(&ws);
+            let same = tracker::same_sources_as_build(&ws);
             if let Some(w) = tracker::build_mismatch(git_commit.as_deref(), binary_commit, binary_dirty, same) {
                 eprintln!("{w}");
             }

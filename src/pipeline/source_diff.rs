@@ -10,14 +10,20 @@ pub fn hash_bytes(bytes: &[u8]) -> u64 {
     h.finish()
 }
 
-/// Hash of `git diff HEAD -- src Cargo.toml Cargo.lock` in `dir` (None
-/// outside git).
-pub fn source_diff_hash(dir: &std::path::Path) -> Option<u64> {
+/// Hash of `git diff REV -- src Cargo.toml Cargo.lock` in `dir`: the
+/// working tree's sources against commit `rev` (None outside git, or when
+/// `rev` is not in the repository).
+pub fn source_diff_hash_from(dir: &std::path::Path, rev: &str) -> Option<u64> {
     let out = std::process::Command::new("git")
         .arg("-C")
         .arg(dir)
-        .args(["diff", "HEAD", "--", "src", "Cargo.toml", "Cargo.lock"])
+        .args(["diff", rev, "--", "src", "Cargo.toml", "Cargo.lock"])
         .output()
         .ok()?;
     out.status.success().then(|| hash_bytes(&out.stdout))
+}
+
+/// [`source_diff_hash_from`] against `HEAD`: the uncommitted changes.
+pub fn source_diff_hash(dir: &std::path::Path) -> Option<u64> {
+    source_diff_hash_from(dir, "HEAD")
 }

@@ -34,25 +34,31 @@ pub fn build_commit() -> (&'static str, bool) {
     (env!("GAITLAB_BUILD_COMMIT"), env!("GAITLAB_BUILD_DIRTY") == "1")
 }
 
-/// Whether the workspace in `dir` holds the same uncommitted source changes
-/// this binary was built with.
-pub fn same_changes_as_build(dir: &Path) -> bool {
-    source_diff_hash(dir).is_some_and(|h| h.to_string() == env!("GAITLAB_BUILD_DIFF"))
+/// Whether the workspace in `dir` holds the sources this binary was built
+/// from: its working tree differs from the binary's commit (in `src/`,
+/// `Cargo.toml`, `Cargo.lock`) by exactly the uncommitted changes the
+/// binary was built with (none for a clean build). So a binary built from
+/// an older commit still counts as the workspace's code when only reports,
+/// pipelines or docs were committed since.
+pub fn same_sources_as_build(dir: &Path) -> bool {
+    let (commit, _) = build_commit();
+    !commit.is_empty()
+        && source_diff_hash_from(dir, commit).is_some_and(|h| h.to_string() == env!("GAITLAB_BUILD_DIFF"))
 }
 
-/// A warning when the binary is not built from the workspace's commit (or
-/// was built from uncommitted sources the workspace does not hold,
-/// `same_changes = false`): its outputs record the workspace's commit,
-/// which then does not name the code that made them.
-pub fn build_mismatch(workspace: Option<&str>, binary: &str, binary_dirty: bool, same_changes: bool) -> Option<String> {
+/// A warning when the binary was not built from the sources the workspace
+/// holds (`same_sources` from [`same_sources_as_build`]): its outputs record
+/// the workspace's commit, which then does not name the code that made them.
+pub fn build_mismatch(workspace: Option<&str>, binary: &str, binary_dirty: bool, same_sources: bool) -> Option<String> {
     let ws = workspace?;
-    if binary.is_empty() || (ws == binary && (!binary_dirty || same_changes)) {
+    if binary.is_empty() || same_sources {
         return None;
     }
     let short = |c: &str| c[..c.len().min(10)].to_string();
     Some(format!(
-        "warning: this binary was built from commit {}{}, the workspace is at {}; outputs record the workspace's \
-         commit. Rebuild (`cargo run --release -- ...`) to run the code the workspace holds.",
+        "warning: this binary was built from commit {}{}, and the workspace's sources (src/, Cargo.toml, Cargo.lock \
+         at {} and any uncommitted changes) differ from those; outputs record the workspace's commit. Rebuild \
+         (`cargo run --release -- ...`) to run the code the workspace holds.",
         short(binary),
         if binary_dirty { " with uncommitted changes to src/" } else { "" },
         short(ws)
@@ -414,17 +420,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_binary_from_another_commit_or_dirty_sources_is_named() {
+    fn a_binary_from_other_sources_is_named() {
         let (a, b) = ("a".repeat(40), "b".repeat(40));
         assert_eq!(build_mismatch(Some(&a), &a, false, true), None);
+        assert_eq!(build_mismatch(Some(&a), &b, false, true), None, "another commit, the same sources");
         assert_eq!(build_mismatch(None, &a, true, false), None, "not a git workspace");
         assert_eq!(build_mismatch(Some(&a), "", false, false), None, "built outside git");
         assert_eq!(build_mismatch(Some(&a), &a, true, true), None, "built from the workspace's own changes");
-        let w = build_mismatch(Some(&a), &b, false, true).unwrap();
-        assert!(w.contains(&b[..10]) && w.contains(&a[..10]) && !w.contains("uncommitted"), "{w}");
+        let w = build_mismatch(Some(&a), &b, false, false).unwrap();
+        assert!(w.contains(&b[..10]) && w.contains(&a[..10]) && !w.contains("uncommitted changes to"), "{w}");
         let w = build_mismatch(Some(&a), &a, true, false).unwrap();
         assert!(w.contains("uncommitted changes to src/"), "{w}");
         // this very binary knows its commit (the tests run from a git checkout)
+        // and was built from the sources the checkout holds
         assert_eq!(build_commit().0.len(), 40);
+        assert!(same_sources_as_build(Path::new(env!("CARGO_MANIFEST_DIR"))));
     }
 }
