@@ -188,13 +188,16 @@ fn latent_objective(
     let alpha_c = theta[1 + c].exp();
     let n = x.n;
     let mut gw = vec![0.0; w.len()];
+    let z: Vec<f64> = (0..n).map(|j| xa.data[j * (c + 1) + c]).collect();
     for i in 0..n {
-        let zi = xa.data[i * (c + 1) + c];
+        // Row i read as column i (both matrices are exactly symmetric):
+        // contiguous, in the same order. K's noise is on the diagonal only,
+        // where zi − zj = 0.
+        let (ki, kinv_i) = (k.col_as_slice(i), kinv.col_as_slice(i));
         let mut s = 0.0;
         for j in 0..n {
-            // K's noise is on the diagonal only, where zi − zj = 0.
-            let a = post.alpha[i] * post.alpha[j] - kinv[(i, j)];
-            s += a * k[(i, j)] * (zi - xa.data[j * (c + 1) + c]);
+            let a = post.alpha[i] * post.alpha[j] - kinv_i[j];
+            s += a * ki[j] * (z[i] - z[j]);
         }
         gw[groups[i]] -= alpha_c * s;
     }

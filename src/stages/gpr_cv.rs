@@ -8,7 +8,9 @@ use anyhow::{bail, Context};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
-use super::gpr_train::{check_gpr, fit_regressor, read_regression_data, rmse_nlpd, GprParams, LinearBaseline};
+use super::gpr_train::{
+    check_gpr, fit_regressor, read_regression_data, rmse_nlpd, GprParams, LinearBaseline, TrainingData,
+};
 use super::{InputDecl, Metrics, OutputDecl, Stage, StageCtx};
 use crate::data::{self, Table};
 use crate::seed::derive_seed;
@@ -58,7 +60,7 @@ impl Stage for GprCv {
     }
     fn run(p: &GprCvParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
         let tp = &p.regressor;
-        let (features, x, ys) = read_regression_data(ctx.input_list("train"), &tp)?;
+        let TrainingData { features, x, ys, .. } = read_regression_data(ctx.input_list("train"), tp, false)?;
         if x.len() < 2 * p.folds {
             bail!("{} rows cannot make {} folds of at least two rows", x.len(), p.folds);
         }

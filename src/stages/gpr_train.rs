@@ -98,8 +98,8 @@ impl Stage for GprTrain {
         check_gpr(p)
     }
     fn run(p: &GprParams, ctx: &StageCtx) -> anyhow::Result<Metrics> {
-        let (features, x, ys) = read_regression_data(ctx.input_list("train"), p)?;
-        let groups = if p.episode_latent { Some(episode_groups(ctx.input_list("train"))?) } else { None };
+        let TrainingData { features, x, ys, episodes } =
+            read_regression_data(ctx.input_list("train"), p, p.episode_latent)?;
         let test = match ctx.input_opt("test") {
             Some(tp) => Some(read_with(tp, &features, &p.targets)?),
             None => None,
@@ -107,7 +107,7 @@ impl Stage for GprTrain {
         let t0 = Instant::now();
         let seed = ctx.stream_seed(&format!("gpr_restarts/{}", p.seed));
         let (mut model, mut m) = fit_regressor(p, &features, &x, &ys, seed)?;
-        if let Some(groups) = groups {
+        if let Some(groups) = episodes {
             add_episode_latents(&mut model, &mut m, &ys, groups, seed)?;
         }
         m.insert("fit_seconds".into(), t0.elapsed().as_secs_f64());
@@ -168,20 +168,6 @@ pub(crate) fn check_gpr(p: &GprParams) -> Result<(), super::params::ParamError> 
     Ok(())
 }
 
-/// Per row of the concatenated tables, its episode: one group per table and
-/// `meta_rollout` value, numbered in order of first appearance.
-fn episode_groups(paths: &[PathBuf]) -> anyhow::Result<Vec<usize>> {
-    let mut groups = Vec::new();
-    let mut ids = data::EpisodeIds::default();
-    for (t, path) in paths.iter().enumerate() {
-        let df = data::read_table(path)?;
-        let rollout = data::column_f64(&df, "meta_rollout", path)
-            .context("episode_latent groups rows by episode: each training table needs `meta_rollout`")?;
-        groups.extend(rollout.into_iter().map(|r| ids.id(t, r)));
-    }
-    Ok(groups)
-}
-
 /// Refits every target of `model` with one latent input per episode
 /// ([`crate::gp::regression::fit_gpr_latent`], started from its fitted
 /// kernel); metrics `latent_*` per target: LML (incl. the latents' prior),
@@ -228,39 +214,68 @@ fn add_episode_latents(
 }
 
 /// Features (resolved on the first table) and targets of several tables, concatenated.
-pub(crate) fn read_regression_data(
-    paths: &[PathBuf],
-    p: &GprParams,
-) -> anyhow::Result<(Vec<String>, Vec<Vec<f64>>, Vec<Vec<f64>>)> {
+/// The training rows of `gpr_train` and `gpr_cv`, all tables concatenated.
+pub(crate) struct TrainingData {
+    pub features: Vec<String>,
+    pub x: Vec<Vec<f64>>,
+    /// Per target, its column.
+    pub ys: Vec<Vec<f64>>,
+    /// With `episodes`: per row, its episode (one per table and
+    /// `meta_rollout` value, numbered in order of first appearance).
+    pub episodes: Option<Vec<usize>>,
+}
+
+/// Reads every training table once: features (`p.features`, or the first
+/// table's numeric columns without targets and `exclude`), targets and,
+/// with `episodes`, each row's episode.
+pub(crate) fn read_regression_data(paths: &[PathBuf], p: &GprParams, episodes: bool) -> anyhow::Result<TrainingData> {
     let Some(first) = paths.first() else { bail!("input `train` lists no tables") };
-    let df = data::read_table(first)?;
-    let features =
-        if p.features.is_empty() { default_features(&df, &p.targets, &p.exclude) } else { p.features.clone() };
-    if features.is_empty() {
-        bail!(
-            "{}: no feature columns left after removing targets and excluded columns; list `features`",
-            first.display()
-        );
-    }
+    let mut features = p.features.clone();
     let mut x = Vec::new();
     let mut ys = vec![Vec::new(); p.targets.len()];
-    for path in paths {
-        let (xi, yi) = read_with(path, &features, &p.targets)?;
+    let mut ids = data::EpisodeIds::default();
+    let mut groups = Vec::new();
+    for (t, path) in paths.iter().enumerate() {
+        let df = data::read_table(path)?;
+        if t == 0 && features.is_empty() {
+            features = default_features(&df, &p.targets, &p.exclude);
+            if features.is_empty() {
+                bail!(
+                    "{}: no feature columns left after removing targets and excluded columns; list `features`",
+                    first.display()
+                );
+            }
+        }
+        let (xi, yi) = columns_of(&df, path, &features, &p.targets)?;
         x.extend(xi);
         for (a, b) in ys.iter_mut().zip(yi) {
             a.extend(b);
+        }
+        if episodes {
+            let rollout = data::column_f64(&df, "meta_rollout", path)
+                .context("episode_latent groups rows by episode: each training table needs `meta_rollout`")?;
+            groups.extend(rollout.into_iter().map(|r| ids.id(t, r)));
         }
     }
     if x.len() < 2 {
         bail!("{} training row(s) in total; a GP needs at least two", x.len());
     }
-    Ok((features, x, ys))
+    Ok(TrainingData { features, x, ys, episodes: episodes.then_some(groups) })
 }
 
 fn read_with(path: &Path, features: &[String], targets: &[String]) -> anyhow::Result<(Vec<Vec<f64>>, Vec<Vec<f64>>)> {
-    let df = data::read_table(path)?;
-    let x = feature_rows(&df, path, features)?;
-    let ys = targets.iter().map(|t| data::column_f64(&df, t, path)).collect::<Result<Vec<_>, _>>()?;
+    columns_of(&data::read_table(path)?, path, features, targets)
+}
+
+/// Feature rows and target columns of one table read from `path`.
+fn columns_of(
+    df: &data::Frame,
+    path: &Path,
+    features: &[String],
+    targets: &[String],
+) -> anyhow::Result<(Vec<Vec<f64>>, Vec<Vec<f64>>)> {
+    let x = feature_rows(df, path, features)?;
+    let ys = targets.iter().map(|t| data::column_f64(df, t, path)).collect::<Result<Vec<_>, _>>()?;
     Ok((x, ys))
 }
 

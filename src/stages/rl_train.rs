@@ -398,9 +398,8 @@ pub(crate) fn train_on(
         (None, ActorStart::ModelPi) => {
             let integral = Integral::for_task(p.task, &env.state_names, p.integral_unit_deg)
                 .context("start = \"model_pi\" needs a roll state to integrate")?;
-            let best =
-                best_model_start(&env, &data.starts, env.u_range, p.sections, start_seed, Some((&integral, &START_KI)));
-            (best.map(|s| s.0), best.map(|s| s.1))
+            best_model_start(&env, &data.starts, env.u_range, p.sections, start_seed, Some((&integral, &START_KI)))
+                .unzip()
         }
         _ => (None, None),
     };
